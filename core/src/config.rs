@@ -1,0 +1,292 @@
+//! Experiments as TOML: every component is a typetag-tagged config struct
+//! whose `build()` validates it and returns the live component.
+//!
+//! ```toml
+//! seed = 0
+//! rollouts = 1201
+//! [policy]
+//! type = "ijspeert"
+//! [explorer]
+//! type = "eigen-lambda"
+//! [updater]
+//! type = "power"
+//! [task]
+//! type = "trajectory-fit"
+//! ```
+
+use std::fmt::Debug;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::traits::{Explorer, PolicyRepresentation, Task, Updater};
+use crate::{Error, Result};
+
+/// Where a config's relative paths (a demonstration file) are resolved.
+#[derive(Debug, Clone, Default)]
+pub struct BuildContext {
+    pub base_dir: PathBuf,
+}
+
+impl BuildContext {
+    pub fn resolve(&self, path: &Path) -> PathBuf {
+        if path.is_absolute() {
+            path.to_path_buf()
+        } else {
+            self.base_dir.join(path)
+        }
+    }
+}
+
+#[typetag::serde(tag = "type")]
+pub trait PolicyConfig: Debug + Send + Sync {
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn PolicyRepresentation>>;
+}
+
+#[typetag::serde(tag = "type")]
+pub trait ExplorerConfig: Debug + Send + Sync {
+    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Explorer>>;
+}
+
+#[typetag::serde(tag = "type")]
+pub trait UpdaterConfig: Debug + Send + Sync {
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Updater>>;
+}
+
+#[typetag::serde(tag = "type")]
+pub trait TaskConfig: Debug + Send + Sync {
+    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Task>>;
+}
+
+fn default_reuse_policy() -> usize {
+    10
+}
+fn default_reuse_exploration() -> usize {
+    20
+}
+fn yes() -> bool {
+    true
+}
+
+/// Stop early once theta has stopped moving: `patience` consecutive updates
+/// with |theta_{k+1} - theta_k| <= tol (1 + |theta_k|).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Convergence {
+    pub tol: f64,
+    pub patience: usize,
+}
+
+/// One experiment: the loop's settings and its four components.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    /// Name used in sweep outputs; defaults to the file's stem.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub seed: u64,
+    /// Rollout budget, evaluations of the mean included.
+    pub rollouts: usize,
+    /// n: best rollouts so far reused for the policy update.
+    #[serde(default = "default_reuse_policy")]
+    pub reuse_policy: usize,
+    /// m: best rollouts so far reused for the exploration update.
+    #[serde(default = "default_reuse_exploration")]
+    pub reuse_exploration: usize,
+    /// Rollout 0 executes the initial mean without exploration.
+    #[serde(default = "yes")]
+    pub evaluate_initial: bool,
+    /// The last rollout of the budget executes the final mean without exploration.
+    #[serde(default)]
+    pub evaluate_final: bool,
+    /// Stop once this many consecutive rollouts succeed (tasks with a success flag).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_after_successes: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convergence: Option<Convergence>,
+    pub policy: Box<dyn PolicyConfig>,
+    pub explorer: Box<dyn ExplorerConfig>,
+    pub updater: Box<dyn UpdaterConfig>,
+    pub task: Box<dyn TaskConfig>,
+}
+
+/// A parsed experiment together with the table it came from (after
+/// overrides), which is what a run writes out as its resolved config.
+#[derive(Debug)]
+pub struct LoadedExperiment {
+    pub experiment: Experiment,
+    pub table: toml::Table,
+    pub context: BuildContext,
+    pub source: PathBuf,
+}
+
+impl LoadedExperiment {
+    /// The experiment's name: its `name` key, or the file's stem.
+    pub fn name(&self) -> String {
+        self.experiment.name.clone().unwrap_or_else(|| {
+            self.source
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "experiment".into())
+        })
+    }
+
+    /// The resolved config as TOML text.
+    pub fn resolved_toml(&self) -> String {
+        toml::to_string_pretty(&self.table).unwrap_or_default()
+    }
+}
+
+const COMPONENTS: [&str; 4] = ["policy", "explorer", "updater", "task"];
+
+impl Experiment {
+    /// Reads `path`, applies `--set KEY=VALUE` overrides, and parses the
+    /// result. Errors name the file, the table or key, and the reason.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedExperiment> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let mut loaded = Self::parse(&text, overrides, BuildContext { base_dir })
+            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        loaded.source = path.to_path_buf();
+        Ok(loaded)
+    }
+
+    /// Parses TOML text (see [`Experiment::load`]); relative paths resolve
+    /// against `context`.
+    pub fn parse(text: &str, overrides: &[String], context: BuildContext) -> Result<LoadedExperiment> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
+        for o in overrides {
+            apply_override(&mut table, o)?;
+        }
+        let experiment = Self::from_table(&table)?;
+        Ok(LoadedExperiment {
+            experiment,
+            table,
+            context,
+            source: PathBuf::new(),
+        })
+    }
+
+    fn from_table(table: &toml::Table) -> Result<Experiment> {
+        // Each component table is deserialized on its own, so that an error
+        // inside it names the table (serde reports internally tagged errors
+        // without a location).
+        for c in COMPONENTS {
+            match table.get(c) {
+                None => return Err(Error::Config(format!("missing table [{c}]"))),
+                Some(toml::Value::Table(t)) => {
+                    if !t.contains_key("type") {
+                        return Err(Error::Config(format!("[{c}]: missing key `type`")));
+                    }
+                    check_component(c, toml::Value::Table(t.clone()))?;
+                }
+                Some(_) => return Err(Error::Config(format!("`{c}` must be a table"))),
+            }
+        }
+        toml::Value::Table(table.clone())
+            .try_into::<Experiment>()
+            .map_err(|e| Error::Config(e.to_string().trim().to_string()))
+    }
+
+    /// Builds the live components (validating every value) and the loop.
+    pub fn build(&self, ctx: &BuildContext) -> Result<crate::Learner> {
+        let policy = self.policy.build(ctx).map_err(|e| e.within("policy"))?;
+        let explorer = self.explorer.build(policy.as_ref(), ctx).map_err(|e| e.within("explorer"))?;
+        let updater = self.updater.build(ctx).map_err(|e| e.within("updater"))?;
+        let task = self.task.build(policy.as_ref(), ctx).map_err(|e| e.within("task"))?;
+        crate::Learner::new(self.settings()?, policy, explorer, updater, task)
+    }
+
+    /// The loop settings, validated.
+    pub fn settings(&self) -> Result<crate::LoopSettings> {
+        crate::LoopSettings {
+            seed: self.seed,
+            rollouts: self.rollouts,
+            reuse_policy: self.reuse_policy,
+            reuse_exploration: self.reuse_exploration,
+            evaluate_initial: self.evaluate_initial,
+            evaluate_final: self.evaluate_final,
+            stop_after_successes: self.stop_after_successes,
+            convergence: self.convergence,
+        }
+        .validated()
+    }
+}
+
+fn check_component(name: &str, value: toml::Value) -> Result<()> {
+    let wrap = |e: toml::de::Error| Error::Config(format!("[{name}]: {}", e.to_string().trim()));
+    match name {
+        "policy" => value.try_into::<Box<dyn PolicyConfig>>().map(drop).map_err(wrap),
+        "explorer" => value.try_into::<Box<dyn ExplorerConfig>>().map(drop).map_err(wrap),
+        "updater" => value.try_into::<Box<dyn UpdaterConfig>>().map(drop).map_err(wrap),
+        _ => value.try_into::<Box<dyn TaskConfig>>().map(drop).map_err(wrap),
+    }
+}
+
+/// Applies one `KEY=VALUE` override (dotted keys, e.g. `explorer.beta_0=500`).
+/// VALUE is read as a TOML value (`500`, `true`, `[1, 2]`, `"text"`); anything
+/// that is not valid TOML is taken as a string. Intermediate tables must
+/// exist; the last key may be new (then the schema decides whether it is
+/// allowed).
+pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
+    let bad = |why: &str| Error::Config(format!("--set {assignment}: {why}"));
+    let (key, raw) = assignment
+        .split_once('=')
+        .ok_or_else(|| bad("expected KEY=VALUE"))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(bad("empty key"));
+    }
+    let value = parse_value(raw.trim());
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().expect("split yields at least one part");
+    let mut cur = table;
+    let mut path = String::new();
+    for p in parts {
+        path = if path.is_empty() { p.to_string() } else { format!("{path}.{p}") };
+        cur = match cur.get_mut(p) {
+            Some(toml::Value::Table(t)) => t,
+            Some(_) => return Err(bad(&format!("`{path}` is not a table"))),
+            None => return Err(bad(&format!("there is no table `{path}`"))),
+        };
+    }
+    cur.insert(last.to_string(), value);
+    Ok(())
+}
+
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_set_nested_values_and_parse_toml_types() {
+        let mut t: toml::Table = toml::from_str("seed = 1\n[explorer]\ntype = \"x\"\nbeta_0 = 3.0\n").unwrap();
+        apply_override(&mut t, "explorer.beta_0=500").unwrap();
+        apply_override(&mut t, "seed = 7").unwrap();
+        apply_override(&mut t, "explorer.clamp=[0.1, 10]").unwrap();
+        apply_override(&mut t, "explorer.name=plain words").unwrap();
+        assert_eq!(t["explorer"]["beta_0"].as_integer(), Some(500));
+        assert_eq!(t["seed"].as_integer(), Some(7));
+        assert_eq!(t["explorer"]["clamp"].as_array().map(|a| a.len()), Some(2));
+        assert_eq!(t["explorer"]["name"].as_str(), Some("plain words"));
+    }
+
+    #[test]
+    fn overrides_refuse_missing_tables_and_malformed_assignments() {
+        let mut t: toml::Table = toml::from_str("seed = 1\n").unwrap();
+        let e = apply_override(&mut t, "explorer.beta_0=1").unwrap_err().to_string();
+        assert!(e.contains("no table `explorer`"), "{e}");
+        assert!(apply_override(&mut t, "seed").is_err());
+        assert!(apply_override(&mut t, "seed.x=1").is_err());
+        assert!(apply_override(&mut t, ".a=1").is_err());
+    }
+}

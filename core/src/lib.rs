@@ -1,0 +1,41 @@
+//! psearch-core: the traits that policies, explorers, updaters and tasks
+//! implement, the episodic loop that composes them, and PoWER.
+//!
+//! The loop is one dynamic call per rollout per component; everything inside a
+//! rollout (integration, rewards, per-step sums) is concrete code.
+
+pub mod config;
+pub mod covariance;
+pub mod episodic;
+pub mod error;
+pub mod linalg;
+pub mod rollout;
+pub mod traits;
+pub mod trajectory;
+pub mod updaters;
+
+pub use config::{
+    BuildContext, Experiment, ExplorerConfig, PolicyConfig, TaskConfig, UpdaterConfig,
+};
+pub use covariance::Covariance;
+pub use episodic::{Learner, LoopSettings, RunRecord, StopReason};
+pub use error::{Error, Result};
+pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
+pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
+pub use trajectory::Trajectory;
+
+/// Re-exported so components and tests name the same versions.
+pub use nalgebra;
+pub use rand_chacha;
+pub use serde_json;
+pub use typetag;
+
+/// The random stream of one rollout: a pure function of (seed, rollout index),
+/// so a run gives the same draws whatever the thread count or order, and a
+/// checkpoint needs no RNG state.
+pub fn rollout_rng(seed: u64, rollout: usize) -> rand_chacha::ChaCha8Rng {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(rollout as u64);
+    rng
+}

@@ -1,0 +1,105 @@
+//! The four component traits. Each is called once per rollout (or once per
+//! update), never once per time step.
+
+use nalgebra::{DMatrix, DVector};
+use rand_chacha::ChaCha8Rng;
+
+use crate::{Covariance, Outcome, Result, Rollout, RolloutStats, Trajectory};
+
+/// A parameterized movement: theta in, desired trajectory out.
+///
+/// theta is dimension-major: `theta[d * kernels + i]` is weight i of
+/// dimension d. The basis phi(t) (one row per trajectory sample, one column
+/// per kernel) is the same for every dimension and every rollout, which is
+/// what makes PoWER's W_t state-independent.
+pub trait PolicyRepresentation: Send + Sync {
+    fn dims(&self) -> usize;
+    fn kernels(&self) -> usize;
+    fn n_params(&self) -> usize {
+        self.dims() * self.kernels()
+    }
+    /// Number of trajectory samples (and of rewards a task must return).
+    fn steps(&self) -> usize;
+    /// Time between samples, in seconds.
+    fn dt(&self) -> f64;
+    /// The parameters a run starts from (learned from a demonstration, or given).
+    fn initial_theta(&self) -> DVector<f64>;
+    /// phi(t): `steps x kernels`.
+    fn basis(&self) -> &DMatrix<f64>;
+    /// Integrates the movement for `theta` into `out` (already sized by
+    /// [`PolicyRepresentation::new_trajectory`]), without allocating.
+    fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()>;
+
+    fn new_trajectory(&self) -> Trajectory {
+        Trajectory::zeros(self.steps(), self.dims(), self.dt())
+    }
+
+    fn rollout(&self, theta: &DVector<f64>) -> Result<Trajectory> {
+        let mut out = self.new_trajectory();
+        self.rollout_into(theta, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// What an explorer sees when it adapts after an update.
+pub struct AdaptContext<'a> {
+    /// The current mean theta_k, before the policy update replaces it
+    /// (exploration eps_j = theta_j - theta_k is measured from it).
+    pub theta: &'a DVector<f64>,
+    /// The best rollouts so far for the exploration update, best first.
+    pub reused: &'a [&'a Rollout],
+    /// Rollouts executed so far (the k of the beta schedules).
+    pub rollouts_done: usize,
+}
+
+/// The exploration distribution eps ~ N(0, Sigma).
+pub trait Explorer: Send {
+    /// The current Sigma, in eigen form.
+    fn covariance(&self) -> &Covariance;
+    /// Draws one eps into `eps` (length n_params).
+    fn sample(&self, rng: &mut ChaCha8Rng, eps: &mut DVector<f64>) {
+        self.covariance().sample(rng, eps);
+    }
+    /// Adapts Sigma after an update (a no-op for constant exploration).
+    fn adapt(&mut self, ctx: &AdaptContext<'_>) -> Result<()>;
+    /// The state a checkpoint needs (Sigma is enough for the shipped explorers).
+    fn state(&self) -> serde_json::Value {
+        serde_json::to_value(self.covariance()).unwrap_or(serde_json::Value::Null)
+    }
+    fn restore(&mut self, state: serde_json::Value) -> Result<()>;
+}
+
+/// What an updater sees for one policy update.
+pub struct UpdateContext<'a> {
+    /// The current mean theta_k.
+    pub theta: &'a DVector<f64>,
+    /// The best rollouts so far for the policy update, best first.
+    pub reused: &'a [&'a Rollout],
+    /// The explorer's current Sigma.
+    pub covariance: &'a Covariance,
+    /// The policy's basis phi(t).
+    pub basis: &'a DMatrix<f64>,
+}
+
+/// A policy update rule: reused rollouts in, theta_{k+1} out.
+pub trait Updater: Send {
+    /// Precomputes what `update` will need from a rollout, once, when it is
+    /// made. The default keeps nothing.
+    fn prepare(&self, _rollout: &Rollout, _basis: &DMatrix<f64>) -> Result<RolloutStats> {
+        Ok(RolloutStats::default())
+    }
+    /// Returns theta_{k+1}.
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<DVector<f64>>;
+}
+
+/// Something that executes a trajectory and scores it.
+pub trait Task: Send {
+    /// Executes one trajectory; `rollout` is its index (for messages and for
+    /// tasks that log). Rewards: one per trajectory sample.
+    fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome>;
+    /// An independent copy for parallel rollouts; `None` for a task that
+    /// cannot be duplicated (a real robot).
+    fn try_clone(&self) -> Option<Box<dyn Task>> {
+        None
+    }
+}
