@@ -22,10 +22,15 @@ use serde::{Deserialize, Serialize};
 use crate::traits::{Explorer, PolicyRepresentation, Task, Updater};
 use crate::{Error, Result};
 
-/// Where a config's relative paths (a demonstration file) are resolved.
+/// What components may need from outside their config when they are built.
 #[derive(Debug, Clone, Default)]
 pub struct BuildContext {
+    /// Where the config's relative paths (a demonstration file) resolve.
     pub base_dir: PathBuf,
+    /// The operator has said yes in advance (`--yes`: virtual robot and tests only).
+    pub assume_yes: bool,
+    /// Go through everything but the motion (`--dry-run`).
+    pub dry_run: bool,
 }
 
 impl BuildContext {
@@ -146,7 +151,7 @@ impl Experiment {
     pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedExperiment> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let mut loaded = Self::parse(&text, overrides, BuildContext { base_dir })
+        let mut loaded = Self::parse(&text, overrides, BuildContext { base_dir, ..Default::default() })
             .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
         loaded.source = path.to_path_buf();
         Ok(loaded)
