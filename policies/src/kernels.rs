@@ -1,0 +1,47 @@
+//! Gaussian kernels on the phase variable, shared by both primitives.
+
+use nalgebra::DMatrix;
+
+/// Centres c_k = exp(-alpha * t_k), t_k evenly spaced on [0, span], and
+/// widths h_k = 1 / (0.55 (c_{k+1} - c_k))^2, the last repeating the
+/// previous one (the Ijspeert/Schaal heuristic; adjacent kernels overlap
+/// at about half height).
+pub(crate) fn centres_and_widths(n: usize, alpha: f64, span: f64) -> (Vec<f64>, Vec<f64>) {
+    let c: Vec<f64> = (0..n)
+        .map(|k| {
+            let t = if n > 1 { span * k as f64 / (n - 1) as f64 } else { 0.0 };
+            (-alpha * t).exp()
+        })
+        .collect();
+    let mut h = vec![1.0; n];
+    for k in 0..n.saturating_sub(1) {
+        h[k] = 1.0 / (0.55 * (c[k + 1] - c[k])).powi(2);
+    }
+    if n > 1 {
+        h[n - 1] = h[n - 2];
+    }
+    (c, h)
+}
+
+/// psi_k(s) = exp(-scale * h_k (s - c_k)^2) for one phase value.
+pub(crate) fn activations(s: f64, c: &[f64], h: &[f64], scale: f64, out: &mut [f64]) {
+    for k in 0..c.len() {
+        out[k] = (-scale * h[k] * (s - c[k]).powi(2)).exp();
+    }
+}
+
+/// Rows of normalized activations psi_k / sum_j psi_j (each row sums to 1)
+/// for a sequence of phase values: PoWER's phi(t).
+pub(crate) fn normalized_basis(phases: &[f64], c: &[f64], h: &[f64], scale: f64) -> DMatrix<f64> {
+    let n = c.len();
+    let mut m = DMatrix::zeros(phases.len(), n);
+    let mut psi = vec![0.0; n];
+    for (t, &s) in phases.iter().enumerate() {
+        activations(s, c, h, scale, &mut psi);
+        let sum: f64 = psi.iter().sum::<f64>() + 1e-10;
+        for k in 0..n {
+            m[(t, k)] = psi[k] / sum;
+        }
+    }
+    m
+}
