@@ -108,6 +108,8 @@ pub struct Ijspeert {
     basis: DMatrix<f64>,
     /// x psi / (sum psi + 1e-10): f = features . w.
     features: DMatrix<f64>,
+    centres: Vec<f64>,
+    widths: Vec<f64>,
 }
 
 impl Ijspeert {
@@ -172,6 +174,8 @@ impl Ijspeert {
             theta0: DVector::zeros(dims * cfg.kernels),
             basis,
             features,
+            centres: c,
+            widths: h,
         };
         if let Some(d) = &demo {
             check::length("start (the demonstration's dimensions)", d.dims(), dims)?;
@@ -193,9 +197,8 @@ impl Ijspeert {
     /// g = G from the start).
     fn fit(&self, demo: &Demonstration) -> Result<DVector<f64>> {
         let alpha_x = self.alpha_z / 3.0;
-        let (c, h) = kernels::centres_and_widths(self.kernels, alpha_x, 0.5);
         let phases: Vec<f64> = demo.times.iter().map(|t| (-self.tau * alpha_x * t).exp()).collect();
-        let mut design = kernels::normalized_basis(&phases, &c, &h, 0.5);
+        let mut design = kernels::normalized_basis(&phases, &self.centres, &self.widths, 0.5);
         for (t, &x) in phases.iter().enumerate() {
             design.row_mut(t).scale_mut(x);
         }
