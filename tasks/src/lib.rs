@@ -1,1 +1,5 @@
+//! Tasks: what executes a trajectory and scores it.
 
+pub mod trajectory_fit;
+
+pub use trajectory_fit::{Target, TrajectoryFit, TrajectoryFitConfig};

@@ -1,0 +1,276 @@
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector};
+use psearch_core::error::check;
+use psearch_core::rollout::relative_weights;
+use psearch_core::{
+    AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, PolicyRepresentation, Result, Rollout,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::smoothness::smoothness_metric;
+
+/// The lower-bound update of the eigenvalues, Eq. (8) (Eq. (6) when Psi = I):
+///
+///   Lambda' = E{ sum_t diag(Psi^T eps)^2 Q_t } / E{ sum_t Q_t },
+///
+/// with eps_j = theta_j - theta measured from the current mean and
+/// rollout j weighted by sum_t Q_jt (in log space, relative to the largest).
+/// Returns `None` when no reused rollout carries any reward.
+pub fn lower_bound_eigenvalues(
+    cov: &Covariance,
+    theta: &DVector<f64>,
+    reused: &[&Rollout],
+) -> Option<DVector<f64>> {
+    let logs: Vec<f64> = reused.iter().map(|r| r.log_sum_q).collect();
+    let w = relative_weights(&logs);
+    let total: f64 = w.iter().sum();
+    if total == 0.0 {
+        return None;
+    }
+    let mut lambda = DVector::zeros(theta.len());
+    for (r, &wj) in reused.iter().zip(&w) {
+        if wj > 0.0 {
+            let coords = cov.to_eigenbasis(&(&r.theta - theta));
+            lambda += coords.map(|c| c * c) * wj;
+        }
+    }
+    Some(lambda / total)
+}
+
+/// A beta_k schedule for `correlated` exploration (k: rollouts so far).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Schedule {
+    /// beta_k = beta_0.
+    #[default]
+    Constant,
+    /// beta_k = beta_0 (1 - tanh((k - center) / width)) / 2 (the paper's
+    /// baseline: center 60, width 30).
+    Tanh {
+        #[serde(default = "d_center")]
+        center: f64,
+        #[serde(default = "d_width")]
+        width: f64,
+    },
+    /// beta_k = beta_0 c / (c + k).
+    Hyperbolic { c: f64 },
+}
+
+fn d_center() -> f64 {
+    60.0
+}
+fn d_width() -> f64 {
+    30.0
+}
+
+impl Schedule {
+    /// beta_k / beta_0.
+    pub fn factor(&self, k: usize) -> f64 {
+        let k = k as f64;
+        match *self {
+            Schedule::Constant => 1.0,
+            Schedule::Tanh { center, width } => 0.5 * (1.0 - ((k - center) / width).tanh()),
+            Schedule::Hyperbolic { c } => c / (c + k),
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        match *self {
+            Schedule::Constant => Ok(()),
+            Schedule::Tanh { center, width } => {
+                check::finite("schedule.center", center)?;
+                check::positive("schedule.width", width).map(drop)
+            }
+            Schedule::Hyperbolic { c } => check::positive("schedule.c", c).map(drop),
+        }
+    }
+}
+
+/// How Lambda changes after each update.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Rule {
+    Constant,
+    /// Lambda_k = beta_0 schedule(k) Lambda_R.
+    Scheduled(Schedule),
+    /// Eq. (6)/(8), clamped to [low, high] x the initial eigenvalues.
+    LowerBound { clamp: [f64; 2] },
+}
+
+/// The one runtime explorer behind every shipped config.
+#[derive(Debug, Clone)]
+pub struct EigenExplorer {
+    /// Sigma_0 (schedules scale it; clamps are relative to it).
+    pub initial: Covariance,
+    pub current: Covariance,
+    pub rule: Rule,
+}
+
+impl EigenExplorer {
+    pub fn new(initial: Covariance, rule: Rule) -> Self {
+        EigenExplorer { current: initial.clone(), initial, rule }
+    }
+}
+
+impl Explorer for EigenExplorer {
+    fn covariance(&self) -> &Covariance {
+        &self.current
+    }
+
+    fn adapt(&mut self, ctx: &AdaptContext<'_>) -> Result<()> {
+        let lambda = match self.rule {
+            Rule::Constant => return Ok(()),
+            Rule::Scheduled(s) => self.initial.lambda() * s.factor(ctx.rollouts_done),
+            Rule::LowerBound { clamp: [lo, hi] } => {
+                if ctx.theta.len() != self.current.n_params() {
+                    return Err(Error::Dimension {
+                        what: "explorer: theta".into(),
+                        expected: self.current.n_params(),
+                        got: ctx.theta.len(),
+                    });
+                }
+                match lower_bound_eigenvalues(&self.current, ctx.theta, ctx.reused) {
+                    None => return Ok(()),
+                    Some(l) => l.zip_map(self.initial.lambda(), |v, l0| v.clamp(lo * l0, hi * l0)),
+                }
+            }
+        };
+        self.current = self.current.with_lambda(lambda)?;
+        Ok(())
+    }
+
+    fn restore(&mut self, state: serde_json::Value) -> Result<()> {
+        let cov: Covariance = serde_json::from_value(state)
+            .map_err(|e| Error::Config(format!("explorer state: {e}")))?;
+        if cov.n_params() != self.initial.n_params() || cov.is_diagonal() != self.initial.is_diagonal() {
+            return Err(Error::Config("explorer state does not match this explorer".into()));
+        }
+        self.current = cov;
+        Ok(())
+    }
+}
+
+fn d_adaptive_clamp() -> [f64; 2] {
+    [0.1, 10.0]
+}
+fn d_eigen_clamp() -> [f64; 2] {
+    [0.1, 300.0]
+}
+fn one() -> f64 {
+    1.0
+}
+
+/// Per-parameter variances: one value for all, or one per parameter.
+fn variances(key: &str, variance: f64, per_parameter: &Option<Vec<f64>>, n: usize) -> Result<DVector<f64>> {
+    match per_parameter {
+        Some(v) => {
+            check::length("variances", v.len(), n)?;
+            for x in v {
+                check::positive("variances", *x)?;
+            }
+            Ok(DVector::from_column_slice(v))
+        }
+        None => Ok(DVector::from_element(n, check::positive(key, variance)?)),
+    }
+}
+
+/// `type = "diagonal-constant"`: Sigma = diag(variance), never updated.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiagonalConstant {
+    pub variance: f64,
+    /// Per-parameter variances (dimension-major), overriding `variance`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variances: Option<Vec<f64>>,
+}
+
+#[typetag::serde(name = "diagonal-constant")]
+impl ExplorerConfig for DiagonalConstant {
+    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+        let v = variances("variance", self.variance, &self.variances, policy.n_params())?;
+        let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
+        Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)))
+    }
+}
+
+/// `type = "diagonal-adaptive"`: Sigma diagonal, updated by Eq. (6).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiagonalAdaptive {
+    pub variance: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variances: Option<Vec<f64>>,
+    /// Each variance stays within [low, high] x its initial value.
+    #[serde(default = "d_adaptive_clamp")]
+    pub clamp: [f64; 2],
+}
+
+#[typetag::serde(name = "diagonal-adaptive")]
+impl ExplorerConfig for DiagonalAdaptive {
+    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+        let v = variances("variance", self.variance, &self.variances, policy.n_params())?;
+        let clamp = check::clamp_range("clamp", self.clamp)?;
+        let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
+        Ok(Box::new(EigenExplorer::new(cov, Rule::LowerBound { clamp })))
+    }
+}
+
+/// beta R^-1 in eigen form for every dimension: Psi = eigenvectors of R,
+/// Lambda = beta / eigenvalues of R.
+fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
+    let k = policy.kernels();
+    let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
+    if let Some(m) = mu.iter().find(|m| **m <= 0.0) {
+        return Err(Error::Numerical(format!("R has a non-positive eigenvalue {m}")));
+    }
+    let lambda_block: Vec<f64> = mu.iter().map(|m| beta / m).collect();
+    let dims = policy.dims();
+    let lambda = DVector::from_iterator(dims * k, (0..dims).flat_map(|_| lambda_block.iter().copied()));
+    let psi: Arc<Vec<DMatrix<f64>>> = Arc::new(vec![vecs; dims]);
+    Covariance::eigen(dims, k, psi, lambda)
+}
+
+/// `type = "correlated"`: Sigma_k = beta_k R^-1 with a schedule for beta_k.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Correlated {
+    pub beta_0: f64,
+    #[serde(default)]
+    pub schedule: Schedule,
+}
+
+#[typetag::serde(name = "correlated")]
+impl ExplorerConfig for Correlated {
+    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+        check::positive("beta_0", self.beta_0)?;
+        self.schedule.validate()?;
+        let cov = scaled_r_inverse(policy, self.beta_0)?;
+        let rule = match self.schedule {
+            Schedule::Constant => Rule::Constant,
+            s => Rule::Scheduled(s),
+        };
+        Ok(Box::new(EigenExplorer::new(cov, rule)))
+    }
+}
+
+/// `type = "eigen-lambda"`: the paper's method. Sigma_0 = beta_0 R^-1 =
+/// Psi Lambda Psi^T, then Lambda follows Eq. (8) after every update.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EigenLambda {
+    #[serde(default = "one")]
+    pub beta_0: f64,
+    /// Each eigenvalue stays within [low, high] x its initial value.
+    #[serde(default = "d_eigen_clamp")]
+    pub clamp: [f64; 2],
+}
+
+#[typetag::serde(name = "eigen-lambda")]
+impl ExplorerConfig for EigenLambda {
+    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+        check::positive("beta_0", self.beta_0)?;
+        let clamp = check::clamp_range("clamp", self.clamp)?;
+        let cov = scaled_r_inverse(policy, self.beta_0)?;
+        Ok(Box::new(EigenExplorer::new(cov, Rule::LowerBound { clamp })))
+    }
+}

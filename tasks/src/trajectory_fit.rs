@@ -1,0 +1,162 @@
+//! The trajectory-fitting benchmark (the paper's Fig. 3, Kober's PoWER
+//! motor-primitive benchmark; ../shared/benchmarks/trajectory-fit.md):
+//!
+//!   r_i = exp(-(g_i - x_i)^2),   Q_i = (1/N) sum_{j >= i} r_j,
+//!
+//! with g_i = sin(i / 23) for sample i = 1..N. The rewards are reported
+//! already divided by N, so the return Q_1 is the normalized return Q(0)/T
+//! (1.0 is a perfect fit); PoWER is invariant to that scale.
+
+use std::path::PathBuf;
+
+use psearch_core::error::check;
+use psearch_core::{BuildContext, Error, Outcome, PolicyRepresentation, Result, Rewards, Task, TaskConfig, Trajectory};
+use serde::{Deserialize, Serialize};
+
+/// The goal trajectory g_i, the same for every dimension.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Target {
+    /// g_i = amplitude sin(i / divisor), i = 1..N (the sample index, not seconds).
+    Sine {
+        #[serde(default = "d_divisor")]
+        divisor: f64,
+        #[serde(default = "d_amplitude")]
+        amplitude: f64,
+    },
+    /// g_i given explicitly, one value per sample.
+    Values { values: Vec<f64> },
+    /// g_i from a file with one number per line (relative to the config).
+    File { path: PathBuf },
+}
+
+fn d_divisor() -> f64 {
+    23.0
+}
+fn d_amplitude() -> f64 {
+    1.0
+}
+
+impl Default for Target {
+    fn default() -> Self {
+        Target::Sine { divisor: d_divisor(), amplitude: d_amplitude() }
+    }
+}
+
+/// `[task] type = "trajectory-fit"`.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryFitConfig {
+    #[serde(default)]
+    pub target: Target,
+}
+
+#[typetag::serde(name = "trajectory-fit")]
+impl TaskConfig for TrajectoryFitConfig {
+    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Task>> {
+        Ok(Box::new(TrajectoryFit::new(&self.target, policy.steps(), ctx)?))
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct TrajectoryFit {
+    target: Vec<f64>,
+    rewards: Vec<f64>,
+}
+
+impl TrajectoryFit {
+    pub fn new(target: &Target, steps: usize, ctx: &BuildContext) -> Result<Self> {
+        let values: Vec<f64> = match target {
+            Target::Sine { divisor, amplitude } => {
+                let divisor = check::positive("target.divisor", *divisor)?;
+                let amplitude = check::finite("target.amplitude", *amplitude)?;
+                (1..=steps).map(|i| amplitude * (i as f64 / divisor).sin()).collect()
+            }
+            Target::Values { values } => values.clone(),
+            Target::File { path } => {
+                let path = ctx.resolve(path);
+                let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+                text.lines()
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty())
+                    .enumerate()
+                    .map(|(i, l)| {
+                        l.parse::<f64>().map_err(|_| {
+                            Error::param("target.path", format!("{}: line {}: `{l}` is not a number", path.display(), i + 1))
+                        })
+                    })
+                    .collect::<Result<_>>()?
+            }
+        };
+        check::length("target", values.len(), steps)?;
+        for v in &values {
+            check::finite("target", *v)?;
+        }
+        Ok(TrajectoryFit { rewards: vec![0.0; steps], target: values })
+    }
+
+    pub fn target(&self) -> &[f64] {
+        &self.target
+    }
+}
+
+impl Task for TrajectoryFit {
+    fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome> {
+        let n = self.target.len();
+        if trajectory.steps() != n {
+            return Err(Error::Dimension { what: "trajectory-fit samples".into(), expected: n, got: trajectory.steps() });
+        }
+        let scale = 1.0 / n as f64;
+        for i in 0..n {
+            let mut sq = 0.0;
+            for d in 0..trajectory.dims() {
+                let x = trajectory.positions[(i, d)];
+                if !x.is_finite() {
+                    return Err(Error::Task(format!("rollout {rollout}: position {x} at sample {i}, dimension {d}")));
+                }
+                sq += (self.target[i] - x).powi(2);
+            }
+            self.rewards[i] = (-sq).exp() * scale;
+        }
+        Ok(Outcome::new(Rewards::Linear(self.rewards.clone())))
+    }
+
+    fn try_clone(&self) -> Option<Box<dyn Task>> {
+        Some(Box::new(self.clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use psearch_core::nalgebra::DVector;
+    use psearch_policies::{Ijspeert, IjspeertConfig};
+
+    #[test]
+    fn initial_policy_return_is_the_benchmarks_0_59180() {
+        // trajectory-fit.md: zero weights, no exploration, return 0.59180 to 5 digits.
+        let p = Ijspeert::new(&IjspeertConfig::default(), &BuildContext::default()).unwrap();
+        let mut task = TrajectoryFit::new(&Target::default(), p.steps(), &BuildContext::default()).unwrap();
+        let tr = p.rollout(&DVector::zeros(10)).unwrap();
+        let out = task.execute(&tr, 0).unwrap();
+        let Rewards::Linear(r) = out.rewards else { panic!("linear rewards") };
+        let ret: f64 = r.iter().sum();
+        assert!((ret - 0.59180).abs() < 5e-6, "return {ret}");
+    }
+
+    #[test]
+    fn perfect_fit_scores_one_and_mismatches_are_errors() {
+        let ctx = BuildContext::default();
+        let mut task = TrajectoryFit::new(&Target::Values { values: vec![0.5, -0.5] }, 2, &ctx).unwrap();
+        let mut tr = Trajectory::zeros(2, 1, 0.1);
+        tr.positions[(0, 0)] = 0.5;
+        tr.positions[(1, 0)] = -0.5;
+        let Rewards::Linear(r) = task.execute(&tr, 0).unwrap().rewards else { panic!() };
+        assert_eq!(r.iter().sum::<f64>(), 1.0);
+        assert!(task.execute(&Trajectory::zeros(3, 1, 0.1), 0).is_err());
+        tr.positions[(1, 0)] = f64::NAN;
+        assert!(task.execute(&tr, 4).unwrap_err().to_string().contains("rollout 4"));
+        let e = TrajectoryFit::new(&Target::Values { values: vec![0.5] }, 2, &ctx).unwrap_err().to_string();
+        assert!(e.starts_with("target"), "{e}");
+    }
+}
