@@ -147,6 +147,15 @@ impl Learner {
     pub fn settings(&self) -> &LoopSettings {
         &self.settings
     }
+
+    /// Changes the seed of a run that has not started.
+    pub fn reseed(&mut self, seed: u64) -> Result<()> {
+        if !self.state.rollouts.is_empty() {
+            return Err(Error::Config("cannot change the seed of a run that has started".into()));
+        }
+        self.settings.seed = seed;
+        Ok(())
+    }
     pub fn state(&self) -> &LoopState {
         &self.state
     }

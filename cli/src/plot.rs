@@ -1,0 +1,106 @@
+//! SVG learning curves in the style of the paper's Fig. 3 and Fig. 7:
+//! mean return against rollouts, one line per method, a shaded +/- one
+//! standard deviation band (clipped to the seeds' min and max).
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use psearch_core::{Error, Result};
+
+use crate::stats::Spread;
+
+static FONT: OnceLock<bool> = OnceLock::new();
+
+/// Registers the shipped DejaVu Sans once (a fresh machine has no system
+/// fonts); `false` if it could not be parsed.
+pub fn register_font() -> bool {
+    *FONT.get_or_init(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok()
+    })
+}
+
+pub struct Series<'a> {
+    pub name: &'a str,
+    pub curve: &'a [Spread],
+}
+
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::io(path, std::io::Error::other(format!("plotting failed: {e}")))
+}
+
+/// Draws every series into one SVG at `path`.
+pub fn learning_curves(path: &Path, title: &str, y_label: &str, series: &[Series<'_>]) -> Result<()> {
+    if !register_font() {
+        return Err(plot_error(path, "the shipped font cli/assets/DejaVuSans.ttf does not parse"));
+    }
+    let xmax = series.iter().map(|s| s.curve.len()).max().unwrap_or(1).max(2) - 1;
+    let (mut ymin, mut ymax) = (f64::INFINITY, f64::NEG_INFINITY);
+    for s in series {
+        for p in s.curve {
+            ymin = ymin.min(p.min.max(p.mean - p.std));
+            ymax = ymax.max(p.max.min(p.mean + p.std));
+        }
+    }
+    if !ymin.is_finite() || !ymax.is_finite() {
+        (ymin, ymax) = (0.0, 1.0);
+    }
+    if ymax - ymin < 1e-9 {
+        ymax = ymin + 1.0;
+    }
+    let pad = 0.03 * (ymax - ymin);
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(46)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0f64..xmax as f64, (ymin - pad)..(ymax + pad))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("rollouts")
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_error(path, e))?;
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let upper = s.curve.iter().enumerate().map(|(k, p)| (k as f64, p.max.min(p.mean + p.std)));
+        let lower = s.curve.iter().enumerate().rev().map(|(k, p)| (k as f64, p.min.max(p.mean - p.std)));
+        let band: Vec<(f64, f64)> = upper.chain(lower).collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18).filled())))
+            .map_err(|e| plot_error(path, e))?;
+        chart
+            .draw_series(LineSeries::new(
+                s.curve.iter().enumerate().map(|(k, p)| (k as f64, p.mean)),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| plot_error(path, e))?
+            .label(s.name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| plot_error(path, e))?;
+    root.present().map_err(|e| plot_error(path, e))
+}
