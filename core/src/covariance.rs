@@ -143,16 +143,20 @@ impl Covariance {
     /// Coordinates of a parameter-space vector in the eigenbasis, Psi^T v
     /// (block by block).
     pub fn to_eigenbasis(&self, v: &DVector<f64>) -> DVector<f64> {
+        let mut out = DVector::zeros(v.len());
+        self.to_eigenbasis_into(v, &mut out);
+        out
+    }
+
+    /// [`Covariance::to_eigenbasis`] into a buffer of the same length.
+    pub fn to_eigenbasis_into(&self, v: &DVector<f64>, out: &mut DVector<f64>) {
         match &self.psi {
-            None => v.clone(),
+            None => out.copy_from(v),
             Some(psi) => {
                 let k = self.kernels;
-                let mut out = DVector::zeros(v.len());
                 for (d, p) in psi.iter().enumerate() {
-                    let part = p.tr_mul(&v.rows(d * k, k));
-                    out.rows_mut(d * k, k).copy_from(&part);
+                    p.tr_mul_to(&v.rows(d * k, k), &mut out.rows_mut(d * k, k));
                 }
-                out
             }
         }
     }

@@ -9,7 +9,6 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Convergence;
-use crate::rollout::best;
 use crate::traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
 use crate::{Error, Result, Rollout, Trajectory, rollout_rng};
 
@@ -57,11 +56,21 @@ pub enum StopReason {
 pub struct LoopState {
     pub theta: DVector<f64>,
     pub rollouts: Vec<Rollout>,
+    /// Indices into `rollouts`, best return first (ties: earlier first).
+    pub ranking: Vec<usize>,
     pub updates: usize,
     pub still_updates: usize,
     pub consecutive_successes: usize,
+    /// The explorer's state, filled in by [`Learner::snapshot`].
     pub explorer: serde_json::Value,
     pub stopped: Option<StopReason>,
+}
+
+impl LoopState {
+    /// The `n` best rollouts so far, best first (ties: earlier first).
+    pub fn best(&self, n: usize) -> Vec<&Rollout> {
+        self.ranking.iter().take(n).map(|&i| &self.rollouts[i]).collect()
+    }
 }
 
 /// A run's result, for curves and summaries.
@@ -126,10 +135,11 @@ impl Learner {
         let state = LoopState {
             theta,
             rollouts: Vec::new(),
+            ranking: Vec::new(),
             updates: 0,
             still_updates: 0,
             consecutive_successes: 0,
-            explorer: explorer.state(),
+            explorer: serde_json::Value::Null,
             stopped: None,
         };
         Ok(Learner {
@@ -158,6 +168,11 @@ impl Learner {
     }
     pub fn state(&self) -> &LoopState {
         &self.state
+    }
+
+    /// The whole loop state, explorer included, for a checkpoint.
+    pub fn snapshot(&self) -> LoopState {
+        LoopState { explorer: self.explorer.state(), ..self.state.clone() }
     }
     pub fn theta(&self) -> &DVector<f64> {
         &self.state.theta
@@ -214,15 +229,21 @@ impl Learner {
 
         // Update with the new rollout included, but commit nothing until
         // both updates have succeeded.
+        let log_return = rollout.log_return();
+        let rank = {
+            let rollouts = &self.state.rollouts;
+            self.state.ranking.partition_point(|&i| rollouts[i].log_return() >= log_return)
+        };
         self.state.rollouts.push(rollout);
+        self.state.ranking.insert(rank, k);
         if stop.is_none() {
             match self.update() {
                 Ok(t) => next_theta = Some(t),
                 Err(e) => {
+                    // The explorer adapts last and leaves itself unchanged on
+                    // error (the Explorer contract), so this undoes the step.
                     self.state.rollouts.pop();
-                    if let Err(restore) = self.explorer.restore(self.state.explorer.clone()) {
-                        return Err(Error::Numerical(format!("{e}; restoring the explorer also failed: {restore}")));
-                    }
+                    self.state.ranking.remove(rank);
                     return Err(e);
                 }
             }
@@ -242,7 +263,6 @@ impl Learner {
                 }
             }
             self.state.theta = t;
-            self.state.explorer = self.explorer.state();
         }
         self.state.stopped = stop;
         Ok(self.state.rollouts.last().expect("a rollout was just pushed"))
@@ -251,7 +271,7 @@ impl Learner {
     /// Policy update from the best n, then exploration update from the best
     /// m, both measured from the current mean. Returns theta_{k+1}.
     fn update(&mut self) -> Result<DVector<f64>> {
-        let reused = best(&self.state.rollouts, self.settings.reuse_policy);
+        let reused = self.state.best(self.settings.reuse_policy);
         let theta = self.updater.update(&UpdateContext {
             theta: &self.state.theta,
             reused: &reused,
@@ -268,13 +288,18 @@ impl Learner {
         if let Some(i) = theta.iter().position(|v| !v.is_finite()) {
             return Err(Error::Numerical(format!("the updater produced a non-finite theta[{i}]")));
         }
-        let reused = best(&self.state.rollouts, self.settings.reuse_exploration);
+        let reused = self.state.best(self.settings.reuse_exploration);
         self.explorer.adapt(&AdaptContext {
             theta: &self.state.theta,
             reused: &reused,
             rollouts_done: self.state.rollouts.len(),
         })?;
         Ok(theta)
+    }
+
+    /// The `n` best rollouts so far, best first (ties: earlier first).
+    pub fn best(&self, n: usize) -> Vec<&Rollout> {
+        self.state.best(n)
     }
 
     /// Runs to the end, calling `observe` after every rollout.

@@ -81,9 +81,13 @@ pub fn log_add_exp(a: f64, b: f64) -> f64 {
     hi + (lo - hi).exp().ln_1p()
 }
 
-/// log sum_i exp(v_i).
-pub fn log_sum_exp(values: impl IntoIterator<Item = f64>) -> f64 {
-    values.into_iter().fold(f64::NEG_INFINITY, log_add_exp)
+/// log sum_i exp(v_i), shifted by the maximum so nothing under- or overflows.
+pub fn log_sum_exp(values: &[f64]) -> f64 {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if max == f64::NEG_INFINITY {
+        return max;
+    }
+    max + values.iter().map(|v| (v - max).exp()).sum::<f64>().ln()
 }
 
 /// exp(v_i - max v): weights proportional to exp(v_i), largest 1. All zero
@@ -168,7 +172,7 @@ impl Rollout {
             });
         }
         let log_q = outcome.rewards.log_q(index)?;
-        let log_sum_q = log_sum_exp(log_q.iter().copied());
+        let log_sum_q = log_sum_exp(&log_q);
         Ok(Rollout {
             index,
             theta,

@@ -61,6 +61,8 @@ pub trait Explorer: Send {
         self.covariance().sample(rng, eps);
     }
     /// Adapts Sigma after an update (a no-op for constant exploration).
+    /// On error the explorer must be left as it was: the loop then drops
+    /// the step and keeps going from the state before it.
     fn adapt(&mut self, ctx: &AdaptContext<'_>) -> Result<()>;
     /// The state a checkpoint needs (Sigma is enough for the shipped explorers).
     fn state(&self) -> serde_json::Value {
@@ -84,8 +86,9 @@ pub struct UpdateContext<'a> {
 /// A policy update rule: reused rollouts in, theta_{k+1} out.
 pub trait Updater: Send {
     /// Precomputes what `update` will need from a rollout, once, when it is
-    /// made. The default keeps nothing.
-    fn prepare(&self, _rollout: &Rollout, _basis: &DMatrix<f64>) -> Result<RolloutStats> {
+    /// made (`&mut` so an updater can keep scratch buffers). The default
+    /// keeps nothing.
+    fn prepare(&mut self, _rollout: &Rollout, _basis: &DMatrix<f64>) -> Result<RolloutStats> {
         Ok(RolloutStats::default())
     }
     /// Returns theta_{k+1}.

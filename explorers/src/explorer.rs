@@ -28,11 +28,15 @@ pub fn lower_bound_eigenvalues(
     if total == 0.0 {
         return None;
     }
-    let mut lambda = DVector::zeros(theta.len());
+    let n = theta.len();
+    let (mut lambda, mut eps, mut coords) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     for (r, &wj) in reused.iter().zip(&w) {
         if wj > 0.0 {
-            let coords = cov.to_eigenbasis(&(&r.theta - theta));
-            lambda += coords.map(|c| c * c) * wj;
+            r.theta.sub_to(theta, &mut eps);
+            cov.to_eigenbasis_into(&eps, &mut coords);
+            for (l, c) in lambda.iter_mut().zip(coords.iter()) {
+                *l += wj * c * c;
+            }
         }
     }
     Some(lambda / total)

@@ -109,7 +109,8 @@ pub struct Dmp {
     goal: Vec<f64>,
     theta0: DVector<f64>,
     basis: DMatrix<f64>,
-    /// Rows 0, 1, ..., 2 steps: s psi / sum psi at t = row * dt / 2 (RK4 stages).
+    /// Columns 0, 1, ..., 2 steps (contiguous): s psi / sum psi at t = column * dt / 2
+    /// (the RK4 stages).
     features: DMatrix<f64>,
     /// s at the same half-step times.
     phase: Vec<f64>,
@@ -193,7 +194,7 @@ impl Dmp {
             goal,
             theta0: DVector::zeros(dims * cfg.kernels),
             basis,
-            features,
+            features: features.transpose(),
             phase,
         };
         if let Some(d) = &demo {
@@ -272,7 +273,7 @@ impl PolicyRepresentation for Dmp {
             let w = theta.rows(dim * nk, nk);
             let (x0, g) = (self.start[dim], self.goal[dim]);
             // Forcing input K f(s) - K (g - x0) s at each half-step time.
-            let drive = |i: usize| k * self.features.row(i).transpose().dot(&w) - k * (g - x0) * self.phase[i];
+            let drive = |i: usize| k * self.features.column(i).dot(&w) - k * (g - x0) * self.phase[i];
             // dx/dt = v / tau,  dv/dt = (K (g - x) - D v + drive) / tau
             let accel = |x: f64, v: f64, u: f64| (k * (g - x) - dmp_d * v + u) / tau;
             let (mut x, mut v) = (x0, 0.0);

@@ -106,7 +106,7 @@ pub struct Ijspeert {
     theta0: DVector<f64>,
     /// phi(t) = psi / sum psi at the phase before step t+1.
     basis: DMatrix<f64>,
-    /// x psi / (sum psi + 1e-10): f = features . w.
+    /// x psi / (sum psi + 1e-10), one column per step (contiguous): f = features_t . w.
     features: DMatrix<f64>,
     centres: Vec<f64>,
     widths: Vec<f64>,
@@ -173,7 +173,7 @@ impl Ijspeert {
             goal,
             theta0: DVector::zeros(dims * cfg.kernels),
             basis,
-            features,
+            features: features.transpose(),
             centres: c,
             widths: h,
         };
@@ -263,7 +263,7 @@ impl PolicyRepresentation for Ijspeert {
             let goal = self.goal[d];
             let (mut y, mut z, mut g) = (self.start[d], 0.0, goal);
             for t in 0..steps {
-                let f = self.features.row(t).transpose().dot(&w);
+                let f = self.features.column(t).dot(&w);
                 let zd = tau * (self.alpha_z * (self.beta_z * (g - y) - z) + f);
                 let yd = tau * z;
                 let gd = self.alpha_g * (goal - g);

@@ -49,16 +49,22 @@ pub struct PowerConfig {
 #[typetag::serde(name = "power")]
 impl UpdaterConfig for PowerConfig {
     fn build(&self, _ctx: &BuildContext) -> Result<Box<dyn Updater>> {
-        Ok(Box::new(Power { form: self.weights }))
+        Ok(Box::new(Power::new(self.weights)))
     }
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Power {
     pub form: WeightForm,
+    /// Scratch for the weighted basis (steps x kernels), reused across rollouts.
+    scratch: DMatrix<f64>,
 }
 
 impl Power {
+    pub fn new(form: WeightForm) -> Self {
+        Power { form, scratch: DMatrix::zeros(0, 0) }
+    }
+
     fn full_for(&self, cov: &Covariance) -> bool {
         match self.form {
             WeightForm::Auto => !cov.is_diagonal(),
@@ -68,17 +74,45 @@ impl Power {
     }
 }
 
-/// phi^T Sigma_d phi for every sample of the basis.
-fn quadratic_forms(basis: &DMatrix<f64>, cov: &Covariance, d: usize) -> Vec<f64> {
+/// sum_t a_t b_t with four independent accumulators, so the compiler can
+/// keep it in SIMD registers (a plain fold is a strict sequential chain).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc[0] + acc[1] + acc[2] + acc[3] + tail
+}
+
+/// phi_t^T Sigma_d phi_t for every sample t of the basis, into `out`:
+/// sum_i Sigma_ii phi_ti^2 + 2 sum_{i<j} Sigma_ij phi_ti phi_tj, over the
+/// basis's contiguous columns.
+fn quadratic_forms(basis: &DMatrix<f64>, cov: &Covariance, d: usize, out: &mut Vec<f64>) {
+    let (steps, k) = basis.shape();
     let sigma = cov.block(d);
-    let projected = basis * &sigma; // row t: phi_t^T Sigma
-    (0..basis.nrows())
-        .map(|t| projected.row(t).dot(&basis.row(t)))
-        .collect()
+    let b = basis.as_slice();
+    out.clear();
+    out.resize(steps, 0.0);
+    for i in 0..k {
+        for j in i..k {
+            let c = if i == j { sigma[(i, i)] } else { 2.0 * sigma[(i, j)] };
+            if c == 0.0 {
+                continue;
+            }
+            let (bi, bj) = (&b[i * steps..(i + 1) * steps], &b[j * steps..(j + 1) * steps]);
+            for ((o, x), y) in out.iter_mut().zip(bi).zip(bj) {
+                *o += c * x * y;
+            }
+        }
+    }
 }
 
 impl Updater for Power {
-    fn prepare(&self, rollout: &Rollout, basis: &DMatrix<f64>) -> Result<RolloutStats> {
+    fn prepare(&mut self, rollout: &Rollout, basis: &DMatrix<f64>) -> Result<RolloutStats> {
         let cov = &rollout.covariance;
         let (k, dims) = (cov.kernels(), cov.dims());
         if basis.ncols() != k {
@@ -96,36 +130,54 @@ impl Updater for Power {
             });
         }
         let q: Vec<f64> = rollout.relative_q().collect();
+        let steps = basis.nrows();
+        if self.scratch.shape() != basis.shape() {
+            self.scratch = DMatrix::zeros(steps, k);
+        }
+        let mut phi_sigma_phi = Vec::with_capacity(steps);
+        let b = basis.as_slice();
+        // w_t = q_t / (phi_t^T Sigma_d phi_t): the scalar in Q_t W_t.
+        let mut weights = vec![0.0; steps];
         let mut stats = RolloutStats::default();
-        if self.full_for(cov) {
-            for d in 0..dims {
-                let phi_sigma_phi = quadratic_forms(basis, cov, d);
-                // G = Phi^T diag(q_t / phi_t^T Sigma phi_t) Phi
-                let mut weighted = basis.clone();
-                for t in 0..basis.nrows() {
-                    let w = if phi_sigma_phi[t] > 0.0 { q[t] / phi_sigma_phi[t] } else { 0.0 };
-                    weighted.row_mut(t).scale_mut(w);
+        let full = self.full_for(cov);
+        let mut g = DVector::zeros(if full { 0 } else { dims * k });
+        for d in 0..dims {
+            quadratic_forms(basis, cov, d, &mut phi_sigma_phi);
+            for t in 0..steps {
+                weights[t] = if phi_sigma_phi[t] > 0.0 { q[t] / phi_sigma_phi[t] } else { 0.0 };
+            }
+            if full {
+                // G = Phi^T diag(w) Phi, symmetric: the upper triangle, mirrored.
+                let wb = self.scratch.as_mut_slice();
+                for (o, x) in wb.chunks_exact_mut(steps).zip(b.chunks_exact(steps)) {
+                    for ((o, x), w) in o.iter_mut().zip(x).zip(&weights) {
+                        *o = x * w;
+                    }
                 }
-                let gram = basis.tr_mul(&weighted);
+                let mut gram = DMatrix::zeros(k, k);
+                for i in 0..k {
+                    let wi = &wb[i * steps..(i + 1) * steps];
+                    for j in i..k {
+                        let v = dot(wi, &b[j * steps..(j + 1) * steps]);
+                        gram[(i, j)] = v;
+                        gram[(j, i)] = v;
+                    }
+                }
                 let theta_d = rollout.theta.rows(d * k, k);
                 stats.vectors.push(&gram * theta_d);
                 stats.matrices.push(gram);
-            }
-        } else {
-            // g_i = sum_t q_t phi_ti^2 / (phi_t^T Sigma phi_t)
-            let mut g = DVector::zeros(dims * k);
-            for d in 0..dims {
-                let phi_sigma_phi = quadratic_forms(basis, cov, d);
-                for t in 0..basis.nrows() {
-                    if phi_sigma_phi[t] <= 0.0 {
-                        continue;
+            } else {
+                // g_i = sum_t w_t phi_ti^2
+                let wb = self.scratch.as_mut_slice();
+                for (i, (o, x)) in wb.chunks_exact_mut(steps).zip(b.chunks_exact(steps)).enumerate() {
+                    for ((o, x), w) in o.iter_mut().zip(x).zip(&weights) {
+                        *o = x * w;
                     }
-                    let w = q[t] / phi_sigma_phi[t];
-                    for i in 0..k {
-                        g[d * k + i] += w * basis[(t, i)] * basis[(t, i)];
-                    }
+                    g[d * k + i] = dot(o, x);
                 }
             }
+        }
+        if !full {
             let g_theta = g.component_mul(&rollout.theta);
             stats.vectors.push(g);
             stats.vectors.push(g_theta);
@@ -172,8 +224,10 @@ impl Updater for Power {
                 let mut rhs = DVector::zeros(k);
                 for (r, &w) in ctx.reused.iter().zip(&a) {
                     if w > 0.0 {
-                        lhs += &r.stats.matrices[d] * w;
-                        rhs += &r.stats.vectors[d] * w;
+                        for (a, g) in lhs.as_mut_slice().iter_mut().zip(r.stats.matrices[d].as_slice()) {
+                            *a += w * g;
+                        }
+                        rhs.axpy(w, &r.stats.vectors[d], 1.0);
                     }
                 }
                 let theta_d = theta.rows(d * k, k);
@@ -188,8 +242,8 @@ impl Updater for Power {
             let mut den = DVector::zeros(n);
             for (r, &w) in ctx.reused.iter().zip(&a) {
                 if w > 0.0 {
-                    den += &r.stats.vectors[0] * w;
-                    num += &r.stats.vectors[1] * w;
+                    den.axpy(w, &r.stats.vectors[0], 1.0);
+                    num.axpy(w, &r.stats.vectors[1], 1.0);
                 }
             }
             for i in 0..n {
