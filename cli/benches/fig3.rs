@@ -12,7 +12,9 @@ use psearch::updaters::power::WeightForm;
 use psearch::{Experiment, UpdateContext, Updater, rollout_rng};
 
 fn config(name: &str) -> psearch::config::LoadedExperiment {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3").join(name);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3")
+        .join(name);
     Experiment::load(&path, &[]).expect("shipped config loads")
 }
 
@@ -58,12 +60,23 @@ fn benches(c: &mut Criterion) {
         let mut t = exp.task.build(p.as_ref(), &loaded.context).unwrap();
         t.execute(&p.rollout(&theta).unwrap(), 1).unwrap()
     };
-    c.bench_function("fig3/record one rollout (log Q_t + PoWER Gram, full W_t)", |b| {
-        b.iter(|| {
-            let r = psearch::Rollout::new(1, theta.clone(), true, outcome.clone(), 201, cov.clone()).unwrap();
-            power.prepare(&r, learner.policy().basis()).unwrap()
-        })
-    });
+    c.bench_function(
+        "fig3/record one rollout (log Q_t + PoWER Gram, full W_t)",
+        |b| {
+            b.iter(|| {
+                let r = psearch::Rollout::new(
+                    1,
+                    theta.clone(),
+                    true,
+                    outcome.clone(),
+                    201,
+                    cov.clone(),
+                )
+                .unwrap();
+                power.prepare(&r, learner.policy().basis()).unwrap()
+            })
+        },
+    );
 
     let mut eps = DVector::zeros(10);
     c.bench_function("fig3/one correlated sample", |b| {

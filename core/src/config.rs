@@ -50,7 +50,11 @@ pub trait PolicyConfig: Debug + Send + Sync {
 
 #[typetag::serde(tag = "type")]
 pub trait ExplorerConfig: Debug + Send + Sync {
-    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Explorer>>;
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>>;
 }
 
 #[typetag::serde(tag = "type")]
@@ -60,7 +64,8 @@ pub trait UpdaterConfig: Debug + Send + Sync {
 
 #[typetag::serde(tag = "type")]
 pub trait TaskConfig: Debug + Send + Sync {
-    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Task>>;
+    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext)
+    -> Result<Box<dyn Task>>;
 }
 
 fn default_reuse_policy() -> usize {
@@ -151,16 +156,28 @@ impl Experiment {
     pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedExperiment> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let mut loaded = Self::parse(&text, overrides, BuildContext { base_dir, ..Default::default() })
-            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        let mut loaded = Self::parse(
+            &text,
+            overrides,
+            BuildContext {
+                base_dir,
+                ..Default::default()
+            },
+        )
+        .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
         loaded.source = path.to_path_buf();
         Ok(loaded)
     }
 
     /// Parses TOML text (see [`Experiment::load`]); relative paths resolve
     /// against `context`.
-    pub fn parse(text: &str, overrides: &[String], context: BuildContext) -> Result<LoadedExperiment> {
-        let mut table: toml::Table = toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
+    pub fn parse(
+        text: &str,
+        overrides: &[String],
+        context: BuildContext,
+    ) -> Result<LoadedExperiment> {
+        let mut table: toml::Table =
+            toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
         for o in overrides {
             apply_override(&mut table, o)?;
         }
@@ -197,9 +214,15 @@ impl Experiment {
     /// Builds the live components (validating every value) and the loop.
     pub fn build(&self, ctx: &BuildContext) -> Result<crate::Learner> {
         let policy = self.policy.build(ctx).map_err(|e| e.within("policy"))?;
-        let explorer = self.explorer.build(policy.as_ref(), ctx).map_err(|e| e.within("explorer"))?;
+        let explorer = self
+            .explorer
+            .build(policy.as_ref(), ctx)
+            .map_err(|e| e.within("explorer"))?;
         let updater = self.updater.build(ctx).map_err(|e| e.within("updater"))?;
-        let task = self.task.build(policy.as_ref(), ctx).map_err(|e| e.within("task"))?;
+        let task = self
+            .task
+            .build(policy.as_ref(), ctx)
+            .map_err(|e| e.within("task"))?;
         crate::Learner::new(self.settings()?, policy, explorer, updater, task)
     }
 
@@ -220,12 +243,30 @@ impl Experiment {
 }
 
 fn check_component(name: &str, value: toml::Value) -> Result<()> {
-    let wrap = |e: toml::de::Error| Error::Config(format!("[{name}]: {}", e.to_string().trim()));
+    let wrap = |e: toml::de::Error| {
+        let msg = e.to_string();
+        Error::Config(format!(
+            "[{name}]: {}",
+            msg.split_whitespace().collect::<Vec<_>>().join(" ")
+        ))
+    };
     match name {
-        "policy" => value.try_into::<Box<dyn PolicyConfig>>().map(drop).map_err(wrap),
-        "explorer" => value.try_into::<Box<dyn ExplorerConfig>>().map(drop).map_err(wrap),
-        "updater" => value.try_into::<Box<dyn UpdaterConfig>>().map(drop).map_err(wrap),
-        _ => value.try_into::<Box<dyn TaskConfig>>().map(drop).map_err(wrap),
+        "policy" => value
+            .try_into::<Box<dyn PolicyConfig>>()
+            .map(drop)
+            .map_err(wrap),
+        "explorer" => value
+            .try_into::<Box<dyn ExplorerConfig>>()
+            .map(drop)
+            .map_err(wrap),
+        "updater" => value
+            .try_into::<Box<dyn UpdaterConfig>>()
+            .map(drop)
+            .map_err(wrap),
+        _ => value
+            .try_into::<Box<dyn TaskConfig>>()
+            .map(drop)
+            .map_err(wrap),
     }
 }
 
@@ -249,7 +290,11 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
     let mut cur = table;
     let mut path = String::new();
     for p in parts {
-        path = if path.is_empty() { p.to_string() } else { format!("{path}.{p}") };
+        path = if path.is_empty() {
+            p.to_string()
+        } else {
+            format!("{path}.{p}")
+        };
         cur = match cur.get_mut(p) {
             Some(toml::Value::Table(t)) => t,
             Some(_) => return Err(bad(&format!("`{path}` is not a table"))),
@@ -263,7 +308,9 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
 fn parse_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match toml::from_str::<toml::Table>(&doc) {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.to_string()),
     }
 }
@@ -274,7 +321,8 @@ mod tests {
 
     #[test]
     fn overrides_set_nested_values_and_parse_toml_types() {
-        let mut t: toml::Table = toml::from_str("seed = 1\n[explorer]\ntype = \"x\"\nbeta_0 = 3.0\n").unwrap();
+        let mut t: toml::Table =
+            toml::from_str("seed = 1\n[explorer]\ntype = \"x\"\nbeta_0 = 3.0\n").unwrap();
         apply_override(&mut t, "explorer.beta_0=500").unwrap();
         apply_override(&mut t, "seed = 7").unwrap();
         apply_override(&mut t, "explorer.clamp=[0.1, 10]").unwrap();
@@ -288,7 +336,9 @@ mod tests {
     #[test]
     fn overrides_refuse_missing_tables_and_malformed_assignments() {
         let mut t: toml::Table = toml::from_str("seed = 1\n").unwrap();
-        let e = apply_override(&mut t, "explorer.beta_0=1").unwrap_err().to_string();
+        let e = apply_override(&mut t, "explorer.beta_0=1")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no table `explorer`"), "{e}");
         assert!(apply_override(&mut t, "seed").is_err());
         assert!(apply_override(&mut t, "seed.x=1").is_err());

@@ -123,7 +123,8 @@ impl Covariance {
         match self.psi(d) {
             None => DMatrix::from_diagonal(&lam.into_owned()),
             Some(p) => {
-                let scaled = DMatrix::from_fn(self.kernels, self.kernels, |i, j| p[(i, j)] * lam[j]);
+                let scaled =
+                    DMatrix::from_fn(self.kernels, self.kernels, |i, j| p[(i, j)] * lam[j]);
                 &scaled * p.transpose()
             }
         }
@@ -189,7 +190,10 @@ mod tests {
     fn diagonal_dense_is_diag_of_variances() {
         let c = Covariance::diagonal(2, 2, DVector::from_vec(vec![1.0, 2.0, 3.0, 4.0])).unwrap();
         let d = c.dense();
-        assert_eq!(d, DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 2.0, 3.0, 4.0])));
+        assert_eq!(
+            d,
+            DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 2.0, 3.0, 4.0]))
+        );
     }
 
     #[test]
@@ -203,8 +207,15 @@ mod tests {
     fn eigen_block_reconstructs_psi_lambda_psi_t() {
         let (s, c) = (0.6f64, 0.8f64);
         let psi = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
-        let cov = Covariance::eigen(1, 2, Arc::new(vec![psi.clone()]), DVector::from_vec(vec![2.0, 5.0])).unwrap();
-        let expect = &psi * DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 5.0])) * psi.transpose();
+        let cov = Covariance::eigen(
+            1,
+            2,
+            Arc::new(vec![psi.clone()]),
+            DVector::from_vec(vec![2.0, 5.0]),
+        )
+        .unwrap();
+        let expect =
+            &psi * DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 5.0])) * psi.transpose();
         assert!((cov.block(0) - expect).norm() < 1e-14);
         let v = DVector::from_vec(vec![1.0, 2.0]);
         assert!((cov.to_eigenbasis(&v) - psi.transpose() * &v).norm() < 1e-14);

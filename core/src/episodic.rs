@@ -69,7 +69,11 @@ pub struct LoopState {
 impl LoopState {
     /// The `n` best rollouts so far, best first (ties: earlier first).
     pub fn best(&self, n: usize) -> Vec<&Rollout> {
-        self.ranking.iter().take(n).map(|&i| &self.rollouts[i]).collect()
+        self.ranking
+            .iter()
+            .take(n)
+            .map(|&i| &self.rollouts[i])
+            .collect()
     }
 }
 
@@ -161,7 +165,9 @@ impl Learner {
     /// Changes the seed of a run that has not started.
     pub fn reseed(&mut self, seed: u64) -> Result<()> {
         if !self.state.rollouts.is_empty() {
-            return Err(Error::Config("cannot change the seed of a run that has started".into()));
+            return Err(Error::Config(
+                "cannot change the seed of a run that has started".into(),
+            ));
         }
         self.settings.seed = seed;
         Ok(())
@@ -172,7 +178,10 @@ impl Learner {
 
     /// The whole loop state, explorer included, for a checkpoint.
     pub fn snapshot(&self) -> LoopState {
-        LoopState { explorer: self.explorer.state(), ..self.state.clone() }
+        LoopState {
+            explorer: self.explorer.state(),
+            ..self.state.clone()
+        }
     }
     pub fn theta(&self) -> &DVector<f64> {
         &self.state.theta
@@ -198,7 +207,8 @@ impl Learner {
         }
         let k = self.state.rollouts.len();
         let last = k + 1 == self.settings.rollouts;
-        let explore = !((k == 0 && self.settings.evaluate_initial) || (last && self.settings.evaluate_final));
+        let explore =
+            !((k == 0 && self.settings.evaluate_initial) || (last && self.settings.evaluate_final));
         let mut theta = self.state.theta.clone();
         if explore {
             let mut rng = rollout_rng(self.settings.seed, k);
@@ -220,8 +230,16 @@ impl Learner {
         let success = rollout.success == Some(true);
         let mut next_theta = None;
         let mut stop = None;
-        let successes = if success { self.state.consecutive_successes + 1 } else { 0 };
-        if self.settings.stop_after_successes.is_some_and(|n| successes >= n) {
+        let successes = if success {
+            self.state.consecutive_successes + 1
+        } else {
+            0
+        };
+        if self
+            .settings
+            .stop_after_successes
+            .is_some_and(|n| successes >= n)
+        {
             stop = Some(StopReason::Success);
         } else if last {
             stop = Some(StopReason::Budget);
@@ -232,7 +250,9 @@ impl Learner {
         let log_return = rollout.log_return();
         let rank = {
             let rollouts = &self.state.rollouts;
-            self.state.ranking.partition_point(|&i| rollouts[i].log_return() >= log_return)
+            self.state
+                .ranking
+                .partition_point(|&i| rollouts[i].log_return() >= log_return)
         };
         self.state.rollouts.push(rollout);
         self.state.ranking.insert(rank, k);
@@ -265,7 +285,11 @@ impl Learner {
             self.state.theta = t;
         }
         self.state.stopped = stop;
-        Ok(self.state.rollouts.last().expect("a rollout was just pushed"))
+        Ok(self
+            .state
+            .rollouts
+            .last()
+            .expect("a rollout was just pushed"))
     }
 
     /// Policy update from the best n, then exploration update from the best
@@ -286,7 +310,9 @@ impl Learner {
             });
         }
         if let Some(i) = theta.iter().position(|v| !v.is_finite()) {
-            return Err(Error::Numerical(format!("the updater produced a non-finite theta[{i}]")));
+            return Err(Error::Numerical(format!(
+                "the updater produced a non-finite theta[{i}]"
+            )));
         }
         let reused = self.state.best(self.settings.reuse_exploration);
         self.explorer.adapt(&AdaptContext {

@@ -72,7 +72,10 @@ pub mod check {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(Error::param(key, format!("must be a positive finite number, got {v}")))
+            Err(Error::param(
+                key,
+                format!("must be a positive finite number, got {v}"),
+            ))
         }
     }
 
@@ -80,7 +83,10 @@ pub mod check {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
         } else {
-            Err(Error::param(key, format!("must be a finite number >= 0, got {v}")))
+            Err(Error::param(
+                key,
+                format!("must be a finite number >= 0, got {v}"),
+            ))
         }
     }
 
@@ -96,7 +102,10 @@ pub mod check {
         if v >= min {
             Ok(v)
         } else {
-            Err(Error::param(key, format!("must be at least {min}, got {v}")))
+            Err(Error::param(
+                key,
+                format!("must be at least {min}, got {v}"),
+            ))
         }
     }
 
@@ -117,7 +126,10 @@ pub mod check {
         if got == expected {
             Ok(())
         } else {
-            Err(Error::param(key, format!("must have {expected} entries, got {got}")))
+            Err(Error::param(
+                key,
+                format!("must have {expected} entries, got {got}"),
+            ))
         }
     }
 }

@@ -53,7 +53,9 @@ pub fn solve_psd(a: &DMatrix<f64>, b: &DVector<f64>, what: &str) -> Result<DVect
         let x = DVector::from_fn(n, |i, _| rhs[(i, 0)]);
         // A barely positive definite matrix passes Cholesky but gives a
         // wild solve; fall through to the pseudo-inverse then.
-        if x.iter().all(|v| v.is_finite()) && (a * &x - b).norm() <= 1e-8 * (b.norm() + f64::MIN_POSITIVE) {
+        if x.iter().all(|v| v.is_finite())
+            && (a * &x - b).norm() <= 1e-8 * (b.norm() + f64::MIN_POSITIVE)
+        {
             return Ok(x);
         }
     }

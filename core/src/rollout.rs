@@ -210,18 +210,6 @@ impl Rollout {
     }
 }
 
-/// The `n` best rollouts by return, best first; ties go to the earlier rollout.
-pub fn best<'a>(rollouts: &'a [Rollout], n: usize) -> Vec<&'a Rollout> {
-    let mut sorted: Vec<&Rollout> = rollouts.iter().collect();
-    sorted.sort_by(|a, b| {
-        b.log_return()
-            .total_cmp(&a.log_return())
-            .then(a.index.cmp(&b.index))
-    });
-    sorted.truncate(n);
-    sorted
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -241,18 +229,34 @@ mod tests {
     #[test]
     fn log_rewards_below_double_precision_keep_their_order() {
         // exp(-0.01 d^2) for d = 300 mm and 400 mm: both 0.0 as doubles.
-        let a = Rewards::Log(vec![f64::NEG_INFINITY, -900.0]).log_q(0).unwrap();
-        let b = Rewards::Log(vec![f64::NEG_INFINITY, -1600.0]).log_q(1).unwrap();
+        let a = Rewards::Log(vec![f64::NEG_INFINITY, -900.0])
+            .log_q(0)
+            .unwrap();
+        let b = Rewards::Log(vec![f64::NEG_INFINITY, -1600.0])
+            .log_q(1)
+            .unwrap();
         assert_eq!(a[0], -900.0);
         assert!(a[0] > b[0]);
-        assert_eq!(relative_weights(&[a[0], b[0]]), vec![1.0, (-700.0f64).exp()]);
+        assert_eq!(
+            relative_weights(&[a[0], b[0]]),
+            vec![1.0, (-700.0f64).exp()]
+        );
     }
 
     #[test]
     fn bad_rewards_name_the_rollout_and_step() {
-        let e = Rewards::Linear(vec![1.0, f64::NAN]).log_q(7).unwrap_err().to_string();
-        assert!(e.contains("rollout 7") && e.contains("step 1") && e.contains("NaN"), "{e}");
-        let e = Rewards::Linear(vec![-0.1]).log_q(3).unwrap_err().to_string();
+        let e = Rewards::Linear(vec![1.0, f64::NAN])
+            .log_q(7)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("rollout 7") && e.contains("step 1") && e.contains("NaN"),
+            "{e}"
+        );
+        let e = Rewards::Linear(vec![-0.1])
+            .log_q(3)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rollout 3") && e.contains("-0.1"), "{e}");
         assert!(Rewards::Log(vec![f64::NAN]).log_q(0).is_err());
         assert!(Rewards::Log(vec![f64::INFINITY]).log_q(0).is_err());

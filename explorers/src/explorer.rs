@@ -4,7 +4,8 @@ use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
 use psearch_core::rollout::relative_weights;
 use psearch_core::{
-    AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, PolicyRepresentation, Result, Rollout,
+    AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, PolicyRepresentation,
+    Result, Rollout,
 };
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +30,8 @@ pub fn lower_bound_eigenvalues(
         return None;
     }
     let n = theta.len();
-    let (mut lambda, mut eps, mut coords) = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
+    let (mut lambda, mut eps, mut coords) =
+        (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     for (r, &wj) in reused.iter().zip(&w) {
         if wj > 0.0 {
             r.theta.sub_to(theta, &mut eps);
@@ -98,7 +100,9 @@ pub enum Rule {
     /// Lambda_k = beta_0 schedule(k) Lambda_R.
     Scheduled(Schedule),
     /// Eq. (6)/(8), clamped to [low, high] x the initial eigenvalues.
-    LowerBound { clamp: [f64; 2] },
+    LowerBound {
+        clamp: [f64; 2],
+    },
 }
 
 /// The one runtime explorer behind every shipped config.
@@ -112,7 +116,11 @@ pub struct EigenExplorer {
 
 impl EigenExplorer {
     pub fn new(initial: Covariance, rule: Rule) -> Self {
-        EigenExplorer { current: initial.clone(), initial, rule }
+        EigenExplorer {
+            current: initial.clone(),
+            initial,
+            rule,
+        }
     }
 }
 
@@ -146,8 +154,12 @@ impl Explorer for EigenExplorer {
     fn restore(&mut self, state: serde_json::Value) -> Result<()> {
         let cov: Covariance = serde_json::from_value(state)
             .map_err(|e| Error::Config(format!("explorer state: {e}")))?;
-        if cov.n_params() != self.initial.n_params() || cov.is_diagonal() != self.initial.is_diagonal() {
-            return Err(Error::Config("explorer state does not match this explorer".into()));
+        if cov.n_params() != self.initial.n_params()
+            || cov.is_diagonal() != self.initial.is_diagonal()
+        {
+            return Err(Error::Config(
+                "explorer state does not match this explorer".into(),
+            ));
         }
         self.current = cov;
         Ok(())
@@ -165,7 +177,12 @@ fn one() -> f64 {
 }
 
 /// Per-parameter variances: one value for all, or one per parameter.
-fn variances(key: &str, variance: f64, per_parameter: &Option<Vec<f64>>, n: usize) -> Result<DVector<f64>> {
+fn variances(
+    key: &str,
+    variance: f64,
+    per_parameter: &Option<Vec<f64>>,
+    n: usize,
+) -> Result<DVector<f64>> {
     match per_parameter {
         Some(v) => {
             check::length("variances", v.len(), n)?;
@@ -190,8 +207,17 @@ pub struct DiagonalConstant {
 
 #[typetag::serde(name = "diagonal-constant")]
 impl ExplorerConfig for DiagonalConstant {
-    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
-        let v = variances("variance", self.variance, &self.variances, policy.n_params())?;
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>> {
+        let v = variances(
+            "variance",
+            self.variance,
+            &self.variances,
+            policy.n_params(),
+        )?;
         let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
         Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)))
     }
@@ -211,11 +237,23 @@ pub struct DiagonalAdaptive {
 
 #[typetag::serde(name = "diagonal-adaptive")]
 impl ExplorerConfig for DiagonalAdaptive {
-    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
-        let v = variances("variance", self.variance, &self.variances, policy.n_params())?;
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>> {
+        let v = variances(
+            "variance",
+            self.variance,
+            &self.variances,
+            policy.n_params(),
+        )?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
         let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
-        Ok(Box::new(EigenExplorer::new(cov, Rule::LowerBound { clamp })))
+        Ok(Box::new(EigenExplorer::new(
+            cov,
+            Rule::LowerBound { clamp },
+        )))
     }
 }
 
@@ -225,11 +263,16 @@ fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Cova
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {
-        return Err(Error::Numerical(format!("R has a non-positive eigenvalue {m}")));
+        return Err(Error::Numerical(format!(
+            "R has a non-positive eigenvalue {m}"
+        )));
     }
     let lambda_block: Vec<f64> = mu.iter().map(|m| beta / m).collect();
     let dims = policy.dims();
-    let lambda = DVector::from_iterator(dims * k, (0..dims).flat_map(|_| lambda_block.iter().copied()));
+    let lambda = DVector::from_iterator(
+        dims * k,
+        (0..dims).flat_map(|_| lambda_block.iter().copied()),
+    );
     let psi: Arc<Vec<DMatrix<f64>>> = Arc::new(vec![vecs; dims]);
     Covariance::eigen(dims, k, psi, lambda)
 }
@@ -245,7 +288,11 @@ pub struct Correlated {
 
 #[typetag::serde(name = "correlated")]
 impl ExplorerConfig for Correlated {
-    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>> {
         check::positive("beta_0", self.beta_0)?;
         self.schedule.validate()?;
         let cov = scaled_r_inverse(policy, self.beta_0)?;
@@ -271,10 +318,17 @@ pub struct EigenLambda {
 
 #[typetag::serde(name = "eigen-lambda")]
 impl ExplorerConfig for EigenLambda {
-    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Explorer>> {
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>> {
         check::positive("beta_0", self.beta_0)?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
         let cov = scaled_r_inverse(policy, self.beta_0)?;
-        Ok(Box::new(EigenExplorer::new(cov, Rule::LowerBound { clamp })))
+        Ok(Box::new(EigenExplorer::new(
+            cov,
+            Rule::LowerBound { clamp },
+        )))
     }
 }

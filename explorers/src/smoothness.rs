@@ -30,10 +30,22 @@ mod tests {
     #[test]
     fn a2_has_the_papers_bands() {
         let a = second_difference(4);
-        assert_eq!(a.row(0).iter().copied().collect::<Vec<_>>(), vec![1.0, 0.0, 0.0, 0.0]);
-        assert_eq!(a.row(1).iter().copied().collect::<Vec<_>>(), vec![-2.0, 1.0, 0.0, 0.0]);
-        assert_eq!(a.row(2).iter().copied().collect::<Vec<_>>(), vec![1.0, -2.0, 1.0, 0.0]);
-        assert_eq!(a.row(5).iter().copied().collect::<Vec<_>>(), vec![0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(
+            a.row(0).iter().copied().collect::<Vec<_>>(),
+            vec![1.0, 0.0, 0.0, 0.0]
+        );
+        assert_eq!(
+            a.row(1).iter().copied().collect::<Vec<_>>(),
+            vec![-2.0, 1.0, 0.0, 0.0]
+        );
+        assert_eq!(
+            a.row(2).iter().copied().collect::<Vec<_>>(),
+            vec![1.0, -2.0, 1.0, 0.0]
+        );
+        assert_eq!(
+            a.row(5).iter().copied().collect::<Vec<_>>(),
+            vec![0.0, 0.0, 0.0, 1.0]
+        );
     }
 
     #[test]
@@ -41,7 +53,10 @@ mod tests {
         for n in [1, 2, 5, 10, 17] {
             let r = smoothness_metric(n);
             assert_eq!(r, r.transpose());
-            assert!(r.clone().cholesky().is_some(), "R({n}) not positive definite");
+            assert!(
+                r.clone().cholesky().is_some(),
+                "R({n}) not positive definite"
+            );
             for i in 0..n {
                 assert_eq!(r[(i, i)], 6.0, "diagonal of R({n})");
                 for j in 0..n {

@@ -16,13 +16,19 @@ pub struct Demonstration {
 impl Demonstration {
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::parse(&text).map_err(|e| Error::Config(format!("demonstration {}: {e}", path.display())))
+        Self::parse(&text)
+            .map_err(|e| Error::Config(format!("demonstration {}: {e}", path.display())))
     }
 
     /// Parses CSV text: a header line, then `time,p1,...,pn` rows.
     pub fn parse(text: &str) -> Result<Self> {
-        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines.next().ok_or_else(|| Error::Config("the file is empty".into()))?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines
+            .next()
+            .ok_or_else(|| Error::Config("the file is empty".into()))?;
         let columns = header.split(',').count();
         if columns < 2 {
             return Err(Error::Config(format!(
@@ -41,20 +47,23 @@ impl Demonstration {
                 )));
             }
             for (i, f) in fields.iter().enumerate() {
-                let v: f64 = f
-                    .parse()
-                    .map_err(|_| Error::Config(format!("line {}: `{f}` is not a number", no + 1)))?;
+                let v: f64 = f.parse().map_err(|_| {
+                    Error::Config(format!("line {}: `{f}` is not a number", no + 1))
+                })?;
                 if !v.is_finite() {
-                    return Err(Error::Config(format!("line {}: `{f}` is not finite", no + 1)));
+                    return Err(Error::Config(format!(
+                        "line {}: `{f}` is not finite",
+                        no + 1
+                    )));
                 }
                 if i == 0 {
-                    if let Some(&prev) = times.last() {
-                        if v <= prev {
-                            return Err(Error::Config(format!(
-                                "line {}: time {v} does not increase (previous {prev})",
-                                no + 1
-                            )));
-                        }
+                    if let Some(&prev) = times.last()
+                        && v <= prev
+                    {
+                        return Err(Error::Config(format!(
+                            "line {}: time {v} does not increase (previous {prev})",
+                            no + 1
+                        )));
                     }
                     times.push(v);
                 } else {
@@ -63,7 +72,10 @@ impl Demonstration {
             }
         }
         if times.len() < 3 {
-            return Err(Error::Config(format!("needs at least 3 samples, found {}", times.len())));
+            return Err(Error::Config(format!(
+                "needs at least 3 samples, found {}",
+                times.len()
+            )));
         }
         let t0 = times[0];
         for t in &mut times {
@@ -100,7 +112,8 @@ impl Demonstration {
             } else {
                 let (h0, h1) = (times[i] - times[i - 1], times[i + 1] - times[i]);
                 // exact for quadratics on uneven grids
-                (y[i + 1] * h0 * h0 - y[i - 1] * h1 * h1 + y[i] * (h1 * h1 - h0 * h0)) / (h0 * h1 * (h0 + h1))
+                (y[i + 1] * h0 * h0 - y[i - 1] * h1 * h1 + y[i] * (h1 * h1 - h0 * h0))
+                    / (h0 * h1 * (h0 + h1))
             };
         }
         out
@@ -121,11 +134,17 @@ mod tests {
 
     #[test]
     fn malformed_files_name_the_line() {
-        let e = Demonstration::parse("t,x\n0,1\n0.1,oops\n0.2,3\n").unwrap_err().to_string();
+        let e = Demonstration::parse("t,x\n0,1\n0.1,oops\n0.2,3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 3") && e.contains("oops"), "{e}");
-        let e = Demonstration::parse("t,x\n0,1\n0.1,2,3\n0.2,3\n").unwrap_err().to_string();
+        let e = Demonstration::parse("t,x\n0,1\n0.1,2,3\n0.2,3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 3"), "{e}");
-        let e = Demonstration::parse("t,x\n0,1\n0,2\n0.2,3\n").unwrap_err().to_string();
+        let e = Demonstration::parse("t,x\n0,1\n0,2\n0.2,3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("does not increase"), "{e}");
         assert!(Demonstration::parse("").is_err());
         assert!(Demonstration::parse("t,x\n0,1\n").is_err());

@@ -136,7 +136,8 @@ impl Dmp {
             None => None,
         };
         let endpoint = |row: usize| -> Option<Vec<f64>> {
-            demo.as_ref().map(|d| (0..d.dims()).map(|j| d.positions[(row, j)]).collect())
+            demo.as_ref()
+                .map(|d| (0..d.dims()).map(|j| d.positions[(row, j)]).collect())
         };
         let start = cfg
             .start
@@ -153,18 +154,23 @@ impl Dmp {
         check::at_least("start", dims, 1)?;
         vector_key("start", &start, dims)?;
         vector_key("goal", &goal, dims)?;
-        if let Some(d) = &demo {
-            if d.dims() != dims {
-                return Err(Error::param(
-                    "demonstration",
-                    format!("has {} position columns, start/goal have {dims}", d.dims()),
-                ));
-            }
+        if let Some(d) = &demo
+            && d.dims() != dims
+        {
+            return Err(Error::param(
+                "demonstration",
+                format!("has {} position columns, start/goal have {dims}", d.dims()),
+            ));
         }
         let duration = match (cfg.duration, &demo) {
             (Some(t), _) => check::positive("duration", t)?,
             (None, Some(d)) => d.duration(),
-            (None, None) => return Err(Error::param("duration", "needed when there is no demonstration")),
+            (None, None) => {
+                return Err(Error::param(
+                    "duration",
+                    "needed when there is no demonstration",
+                ));
+            }
         };
         let dt = match (cfg.dt, &demo) {
             (Some(dt), _) => check::positive("dt", dt)?,
@@ -173,11 +179,16 @@ impl Dmp {
         };
         let steps = (duration / dt).round() as usize;
         if steps < 2 {
-            return Err(Error::param("dt", format!("{dt} leaves fewer than 2 samples in {duration} s")));
+            return Err(Error::param(
+                "dt",
+                format!("{dt} leaves fewer than 2 samples in {duration} s"),
+            ));
         }
         let (c, h) = kernels::centres_and_widths(cfg.kernels, cfg.alpha / cfg.tau, duration);
         let phase_at = |t: f64| (-cfg.alpha * t / cfg.tau).exp();
-        let phase: Vec<f64> = (0..=2 * steps).map(|i| phase_at(i as f64 * dt / 2.0)).collect();
+        let phase: Vec<f64> = (0..=2 * steps)
+            .map(|i| phase_at(i as f64 * dt / 2.0))
+            .collect();
         let before_step: Vec<f64> = (0..steps).map(|t| phase[2 * t]).collect();
         let basis = kernels::normalized_basis(&before_step, &c, &h, 0.5);
         let mut features = kernels::normalized_basis(&phase, &c, &h, 0.5);
@@ -214,7 +225,12 @@ impl Dmp {
 
     /// Minimizes J(w) per dimension. The demonstration's own start and goal
     /// define f_target; the fitted weights then generalize to any x_0, x_g.
-    fn fit(&self, demo: &Demonstration, design: &DMatrix<f64>, phases: &[f64]) -> Result<DVector<f64>> {
+    fn fit(
+        &self,
+        demo: &Demonstration,
+        design: &DMatrix<f64>,
+        phases: &[f64],
+    ) -> Result<DVector<f64>> {
         let mut theta = DVector::zeros(self.theta0.len());
         let n = demo.positions.nrows();
         for dim in 0..self.start.len() {
@@ -224,10 +240,13 @@ impl Dmp {
             let xdd = Demonstration::derivative(&demo.times, &xd);
             // v = tau x', tau v' = tau^2 x''
             let target = DVector::from_fn(n, |t, _| {
-                (self.tau * self.tau * xdd[t] + self.d * self.tau * xd[t]) / self.k - (xg - x[t]) + (xg - x0) * phases[t]
+                (self.tau * self.tau * xdd[t] + self.d * self.tau * xd[t]) / self.k - (xg - x[t])
+                    + (xg - x0) * phases[t]
             });
             let w = least_squares(design, &target)?;
-            theta.rows_mut(dim * self.kernels, self.kernels).copy_from(&w);
+            theta
+                .rows_mut(dim * self.kernels, self.kernels)
+                .copy_from(&w);
         }
         Ok(theta)
     }
@@ -263,17 +282,26 @@ impl PolicyRepresentation for Dmp {
     fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()> {
         let (dims, nk, steps) = (self.dims(), self.kernels, self.steps());
         if theta.len() != dims * nk {
-            return Err(Error::Dimension { what: "dmp theta".into(), expected: dims * nk, got: theta.len() });
+            return Err(Error::Dimension {
+                what: "dmp theta".into(),
+                expected: dims * nk,
+                got: theta.len(),
+            });
         }
         if out.steps() != steps || out.dims() != dims {
-            return Err(Error::Dimension { what: "dmp trajectory buffer".into(), expected: steps, got: out.steps() });
+            return Err(Error::Dimension {
+                what: "dmp trajectory buffer".into(),
+                expected: steps,
+                got: out.steps(),
+            });
         }
         let (k, dmp_d, tau, h) = (self.k, self.d, self.tau, self.dt);
         for dim in 0..dims {
             let w = theta.rows(dim * nk, nk);
             let (x0, g) = (self.start[dim], self.goal[dim]);
             // Forcing input K f(s) - K (g - x0) s at each half-step time.
-            let drive = |i: usize| k * self.features.column(i).dot(&w) - k * (g - x0) * self.phase[i];
+            let drive =
+                |i: usize| k * self.features.column(i).dot(&w) - k * (g - x0) * self.phase[i];
             // dx/dt = v / tau,  dv/dt = (K (g - x) - D v + drive) / tau
             let accel = |x: f64, v: f64, u: f64| (k * (g - x) - dmp_d * v + u) / tau;
             let (mut x, mut v) = (x0, 0.0);
@@ -281,8 +309,14 @@ impl PolicyRepresentation for Dmp {
             for t in 0..steps {
                 let (uh, u1) = (drive(2 * t + 1), drive(2 * t + 2));
                 let (k1x, k1v) = (v / tau, accel(x, v, u0));
-                let (k2x, k2v) = ((v + 0.5 * h * k1v) / tau, accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v, uh));
-                let (k3x, k3v) = ((v + 0.5 * h * k2v) / tau, accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v, uh));
+                let (k2x, k2v) = (
+                    (v + 0.5 * h * k1v) / tau,
+                    accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v, uh),
+                );
+                let (k3x, k3v) = (
+                    (v + 0.5 * h * k2v) / tau,
+                    accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v, uh),
+                );
                 let (k4x, k4v) = ((v + h * k3v) / tau, accel(x + h * k3x, v + h * k3v, u1));
                 x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
                 v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
@@ -341,13 +375,28 @@ mod tests {
             let t = i as f64 * dur / 400.0;
             let s = t / dur;
             let mj = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-            csv += &format!("{t},{},{}\n", 0.1 + 0.5 * mj, 0.8 - 0.2 * (std::f64::consts::PI * s).sin().powi(2));
+            csv += &format!(
+                "{t},{},{}\n",
+                0.1 + 0.5 * mj,
+                0.8 - 0.2 * (std::f64::consts::PI * s).sin().powi(2)
+            );
         }
         let dir = std::env::temp_dir().join(format!("psearch-dmp-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("demo.csv"), &csv).unwrap();
-        let cfg = DmpConfig { kernels: 25, demonstration: Some("demo.csv".into()), ..Default::default() };
-        let p = Dmp::new(&cfg, &BuildContext { base_dir: dir, ..Default::default() }).unwrap();
+        let cfg = DmpConfig {
+            kernels: 25,
+            demonstration: Some("demo.csv".into()),
+            ..Default::default()
+        };
+        let p = Dmp::new(
+            &cfg,
+            &BuildContext {
+                base_dir: dir,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!((p.dims(), p.steps()), (2, 400));
         let tr = p.rollout(&p.initial_theta()).unwrap();
         let demo = Demonstration::parse(&csv).unwrap();
@@ -362,12 +411,23 @@ mod tests {
 
     #[test]
     fn missing_start_without_demonstration_names_the_key() {
-        let cfg = DmpConfig { duration: Some(1.0), ..Default::default() };
-        let e = Dmp::new(&cfg, &BuildContext::default()).unwrap_err().to_string();
-        assert!(e.starts_with("start"), "{e}");
-        let e = Dmp::new(&DmpConfig { stiffness: -1.0, ..plain(1.0, 3, 0.0, 1.0) }, &BuildContext::default())
+        let cfg = DmpConfig {
+            duration: Some(1.0),
+            ..Default::default()
+        };
+        let e = Dmp::new(&cfg, &BuildContext::default())
             .unwrap_err()
             .to_string();
+        assert!(e.starts_with("start"), "{e}");
+        let e = Dmp::new(
+            &DmpConfig {
+                stiffness: -1.0,
+                ..plain(1.0, 3, 0.0, 1.0)
+            },
+            &BuildContext::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.starts_with("stiffness"), "{e}");
     }
 

@@ -19,8 +19,8 @@ use psearch_core::error::check;
 use psearch_core::{BuildContext, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory};
 use serde::{Deserialize, Serialize};
 
-use crate::kernels;
 use crate::Demonstration;
+use crate::kernels;
 
 fn d_kernels() -> usize {
     10
@@ -120,7 +120,10 @@ impl Ijspeert {
         check::positive("alpha_z", cfg.alpha_z)?;
         check::positive("nominal_duration", cfg.nominal_duration)?;
         if cfg.dt > cfg.duration {
-            return Err(Error::param("dt", format!("{} is longer than duration {}", cfg.dt, cfg.duration)));
+            return Err(Error::param(
+                "dt",
+                format!("{} is longer than duration {}", cfg.dt, cfg.duration),
+            ));
         }
         let demo = match &cfg.demonstration {
             Some(p) => Some(Demonstration::load(&ctx.resolve(p))?),
@@ -197,7 +200,11 @@ impl Ijspeert {
     /// g = G from the start).
     fn fit(&self, demo: &Demonstration) -> Result<DVector<f64>> {
         let alpha_x = self.alpha_z / 3.0;
-        let phases: Vec<f64> = demo.times.iter().map(|t| (-self.tau * alpha_x * t).exp()).collect();
+        let phases: Vec<f64> = demo
+            .times
+            .iter()
+            .map(|t| (-self.tau * alpha_x * t).exp())
+            .collect();
         let mut design = kernels::normalized_basis(&phases, &self.centres, &self.widths, 0.5);
         for (t, &x) in phases.iter().enumerate() {
             design.row_mut(t).scale_mut(x);
@@ -208,7 +215,8 @@ impl Ijspeert {
             let yd = Demonstration::derivative(&demo.times, &y);
             let ydd = Demonstration::derivative(&demo.times, &yd);
             let target = DVector::from_fn(y.len(), |t, _| {
-                ydd[t] / self.tau.powi(2) - self.alpha_z * (self.beta_z * (self.goal[d] - y[t]) - yd[t] / self.tau)
+                ydd[t] / self.tau.powi(2)
+                    - self.alpha_z * (self.beta_z * (self.goal[d] - y[t]) - yd[t] / self.tau)
             });
             let w = least_squares(&design, &target)?;
             theta.rows_mut(d * self.kernels, self.kernels).copy_from(&w);
@@ -252,10 +260,18 @@ impl PolicyRepresentation for Ijspeert {
     fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()> {
         let (dims, k, steps) = (self.dims(), self.kernels, self.steps());
         if theta.len() != dims * k {
-            return Err(Error::Dimension { what: "ijspeert theta".into(), expected: dims * k, got: theta.len() });
+            return Err(Error::Dimension {
+                what: "ijspeert theta".into(),
+                expected: dims * k,
+                got: theta.len(),
+            });
         }
         if out.steps() != steps || out.dims() != dims {
-            return Err(Error::Dimension { what: "ijspeert trajectory buffer".into(), expected: steps, got: out.steps() });
+            return Err(Error::Dimension {
+                what: "ijspeert trajectory buffer".into(),
+                expected: steps,
+                got: out.steps(),
+            });
         }
         let (dt, tau) = (self.dt, self.tau);
         for d in 0..dims {
@@ -302,14 +318,23 @@ mod tests {
         // y'' = tau^2 alpha_z (beta_z (G - y)) - tau alpha_z y': critically
         // damped with omega = tau alpha_z / 2, so
         // y(t) = G - (G - y0)(1 + omega t) e^{-omega t}.
-        let cfg = IjspeertConfig { dt: 1e-5, start: Some(vec![0.3]), goal: Some(vec![-1.2]), ..Default::default() };
+        let cfg = IjspeertConfig {
+            dt: 1e-5,
+            start: Some(vec![0.3]),
+            goal: Some(vec![-1.2]),
+            ..Default::default()
+        };
         let p = Ijspeert::new(&cfg, &BuildContext::default()).unwrap();
         let tr = p.rollout(&DVector::zeros(10)).unwrap();
         let omega = 0.5 * 25.0 / 2.0;
         for t in (0..tr.steps()).step_by(5000) {
             let time = tr.time(t);
             let expect = -1.2 - (-1.2 - 0.3) * (1.0 + omega * time) * (-omega * time).exp();
-            assert!((tr.positions[(t, 0)] - expect).abs() < 1e-4, "t={time}: {} vs {expect}", tr.positions[(t, 0)]);
+            assert!(
+                (tr.positions[(t, 0)] - expect).abs() < 1e-4,
+                "t={time}: {} vs {expect}",
+                tr.positions[(t, 0)]
+            );
         }
     }
 
@@ -326,8 +351,18 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("psearch-ijs-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("demo.csv"), csv).unwrap();
-        let cfg = IjspeertConfig { demonstration: Some("demo.csv".into()), ..Default::default() };
-        let fitted = Ijspeert::new(&cfg, &BuildContext { base_dir: dir, ..Default::default() }).unwrap();
+        let cfg = IjspeertConfig {
+            demonstration: Some("demo.csv".into()),
+            ..Default::default()
+        };
+        let fitted = Ijspeert::new(
+            &cfg,
+            &BuildContext {
+                base_dir: dir,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let back = fitted.rollout(&fitted.initial_theta()).unwrap();
         let err = (back.positions - &tr.positions).abs().max();
         assert!(err < 0.02, "max deviation {err}");
@@ -335,16 +370,31 @@ mod tests {
 
     #[test]
     fn invalid_values_name_the_key() {
-        let e = Ijspeert::new(&IjspeertConfig { kernels: 0, ..Default::default() }, &BuildContext::default())
-            .unwrap_err()
-            .to_string();
+        let e = Ijspeert::new(
+            &IjspeertConfig {
+                kernels: 0,
+                ..Default::default()
+            },
+            &BuildContext::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.starts_with("kernels"), "{e}");
-        let e = Ijspeert::new(&IjspeertConfig { goal: Some(vec![1.0, 2.0]), ..Default::default() }, &BuildContext::default())
-            .unwrap_err()
-            .to_string();
+        let e = Ijspeert::new(
+            &IjspeertConfig {
+                goal: Some(vec![1.0, 2.0]),
+                ..Default::default()
+            },
+            &BuildContext::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.starts_with("goal"), "{e}");
         let e = Ijspeert::new(
-            &IjspeertConfig { demonstration: Some("/nonexistent/demo.csv".into()), ..Default::default() },
+            &IjspeertConfig {
+                demonstration: Some("/nonexistent/demo.csv".into()),
+                ..Default::default()
+            },
             &BuildContext::default(),
         )
         .unwrap_err()

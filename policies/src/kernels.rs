@@ -9,7 +9,11 @@ use nalgebra::DMatrix;
 pub(crate) fn centres_and_widths(n: usize, alpha: f64, span: f64) -> (Vec<f64>, Vec<f64>) {
     let c: Vec<f64> = (0..n)
         .map(|k| {
-            let t = if n > 1 { span * k as f64 / (n - 1) as f64 } else { 0.0 };
+            let t = if n > 1 {
+                span * k as f64 / (n - 1) as f64
+            } else {
+                0.0
+            };
             (-alpha * t).exp()
         })
         .collect();

@@ -62,7 +62,10 @@ pub struct Power {
 
 impl Power {
     pub fn new(form: WeightForm) -> Self {
-        Power { form, scratch: DMatrix::zeros(0, 0) }
+        Power {
+            form,
+            scratch: DMatrix::zeros(0, 0),
+        }
     }
 
     fn full_for(&self, cov: &Covariance) -> bool {
@@ -79,7 +82,12 @@ impl Power {
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
     for (x, y) in ca.zip(cb) {
         for l in 0..4 {
             acc[l] += x[l] * y[l];
@@ -99,11 +107,18 @@ fn quadratic_forms(basis: &DMatrix<f64>, cov: &Covariance, d: usize, out: &mut V
     out.resize(steps, 0.0);
     for i in 0..k {
         for j in i..k {
-            let c = if i == j { sigma[(i, i)] } else { 2.0 * sigma[(i, j)] };
+            let c = if i == j {
+                sigma[(i, i)]
+            } else {
+                2.0 * sigma[(i, j)]
+            };
             if c == 0.0 {
                 continue;
             }
-            let (bi, bj) = (&b[i * steps..(i + 1) * steps], &b[j * steps..(j + 1) * steps]);
+            let (bi, bj) = (
+                &b[i * steps..(i + 1) * steps],
+                &b[j * steps..(j + 1) * steps],
+            );
             for ((o, x), y) in out.iter_mut().zip(bi).zip(bj) {
                 *o += c * x * y;
             }
@@ -144,7 +159,11 @@ impl Updater for Power {
         for d in 0..dims {
             quadratic_forms(basis, cov, d, &mut phi_sigma_phi);
             for t in 0..steps {
-                weights[t] = if phi_sigma_phi[t] > 0.0 { q[t] / phi_sigma_phi[t] } else { 0.0 };
+                weights[t] = if phi_sigma_phi[t] > 0.0 {
+                    q[t] / phi_sigma_phi[t]
+                } else {
+                    0.0
+                };
             }
             if full {
                 // G = Phi^T diag(w) Phi, symmetric: the upper triangle, mirrored.
@@ -169,7 +188,11 @@ impl Updater for Power {
             } else {
                 // g_i = sum_t w_t phi_ti^2
                 let wb = self.scratch.as_mut_slice();
-                for (i, (o, x)) in wb.chunks_exact_mut(steps).zip(b.chunks_exact(steps)).enumerate() {
+                for (i, (o, x)) in wb
+                    .chunks_exact_mut(steps)
+                    .zip(b.chunks_exact(steps))
+                    .enumerate()
+                {
                     for ((o, x), w) in o.iter_mut().zip(x).zip(&weights) {
                         *o = x * w;
                     }
@@ -224,7 +247,11 @@ impl Updater for Power {
                 let mut rhs = DVector::zeros(k);
                 for (r, &w) in ctx.reused.iter().zip(&a) {
                     if w > 0.0 {
-                        for (a, g) in lhs.as_mut_slice().iter_mut().zip(r.stats.matrices[d].as_slice()) {
+                        for (a, g) in lhs
+                            .as_mut_slice()
+                            .iter_mut()
+                            .zip(r.stats.matrices[d].as_slice())
+                        {
                             *a += w * g;
                         }
                         rhs.axpy(w, &r.stats.vectors[d], 1.0);

@@ -1,0 +1,158 @@
+//! The episodic loop with components defined outside psearch (as a lab's
+//! own would be), registered by typetag and chosen from TOML: a task that
+//! turns bad at a given rollout, and a run that must lose nothing.
+
+use psearch::nalgebra::DVector;
+use psearch::run::{RunOptions, run};
+use psearch::{
+    BuildContext, Error, Experiment, Outcome, PolicyRepresentation, Result, Rewards, Task,
+    TaskConfig, Trajectory,
+};
+use serde::{Deserialize, Serialize};
+
+/// Scores like the benchmark (return = mean closeness to zero) until
+/// rollout `bad_at`, which reports `value` as a reward.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FlakyConfig {
+    bad_at: usize,
+    value: f64,
+}
+
+#[typetag::serde(name = "test-flaky")]
+impl TaskConfig for FlakyConfig {
+    fn build(
+        &self,
+        _policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Task>> {
+        Ok(Box::new(self.clone()))
+    }
+}
+
+impl Task for FlakyConfig {
+    fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome> {
+        let n = trajectory.steps();
+        let mut r: Vec<f64> = (0..n)
+            .map(|t| (-trajectory.positions[(t, 0)].powi(2)).exp() / n as f64)
+            .collect();
+        if rollout == self.bad_at {
+            r[n / 2] = self.value;
+        }
+        Ok(Outcome::new(Rewards::Linear(r)))
+    }
+}
+
+fn config(bad_at: usize, value: &str) -> String {
+    format!(
+        r#"
+rollouts = 30
+[policy]
+type = "ijspeert"
+[explorer]
+type = "eigen-lambda"
+beta_0 = 2000.0
+[updater]
+type = "power"
+[task]
+type = "test-flaky"
+bad_at = {bad_at}
+value = {value}
+"#
+    )
+}
+
+fn loaded(bad_at: usize, value: &str) -> psearch::config::LoadedExperiment {
+    psearch::link_components();
+    Experiment::parse(&config(bad_at, value), &[], BuildContext::default()).unwrap()
+}
+
+#[test]
+fn a_nan_reward_is_an_error_naming_the_rollout_and_nothing_before_it_is_lost() {
+    for value in ["nan", "-0.5", "inf"] {
+        let l = loaded(7, value);
+        let mut learner = l.experiment.build(&l.context).unwrap();
+        let mut err = None;
+        while !learner.is_done() {
+            if let Err(e) = learner.step() {
+                err = Some(e);
+                break;
+            }
+        }
+        let e = err.unwrap_or_else(|| panic!("reward {value} was accepted"));
+        assert!(
+            matches!(e, Error::Reward { rollout: 7, .. }),
+            "{value}: {e}"
+        );
+        assert!(e.to_string().contains("rollout 7"), "{e}");
+        assert_eq!(
+            learner.rollouts().len(),
+            7,
+            "{value}: rollouts 0..6 are kept"
+        );
+        // The loop is intact: the state before the bad rollout.
+        assert_eq!(learner.state().ranking.len(), 7);
+    }
+}
+
+#[test]
+fn run_writes_what_was_done_when_a_rollout_fails() {
+    let l = loaded(5, "nan");
+    let learner = l.experiment.build(&l.context).unwrap();
+    let out = std::env::temp_dir().join(format!("psearch-midway-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let err = run(
+        &l,
+        learner,
+        &RunOptions {
+            out: out.clone(),
+            force: false,
+            progress: false,
+        },
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("rollout 5"), "{err}");
+    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert_eq!(curve.lines().count(), 1 + 5, "{curve}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "failed");
+    assert_eq!(summary["rollouts"], 5);
+    assert!(summary["error"].as_str().unwrap().contains("rollout 5"));
+}
+
+#[test]
+fn the_benchmark_loop_follows_its_protocol() {
+    // Rollout 0 and the last one are the unexplored mean; all others explored.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/correlated-updating.toml");
+    let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
+    let mut learner = l.experiment.build(&l.context).unwrap();
+    let theta0 = learner.theta().clone();
+    learner.run(|_| {}).unwrap();
+    let r = learner.rollouts();
+    assert_eq!(r.len(), 40);
+    assert!(!r[0].explored && r[0].theta == theta0);
+    assert!(r[1..39].iter().all(|x| x.explored));
+    assert!(!r[39].explored);
+    // The final evaluation executes the mean that the 38 updates produced.
+    assert_eq!(&r[39].theta, learner.theta());
+    // Ranking: best first, every rollout once.
+    let ranked = learner.best(40);
+    assert_eq!(ranked.len(), 40);
+    assert!(ranked.windows(2).all(|w| w[0].ret() >= w[1].ret()));
+}
+
+#[test]
+fn one_seed_one_curve() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/uncorrelated-updating.toml");
+    let run_once = |seed: u64| {
+        let l = Experiment::load(&path, &["rollouts=200".into(), format!("seed={seed}")]).unwrap();
+        let mut learner = l.experiment.build(&l.context).unwrap();
+        learner.run(|_| {}).unwrap().returns
+    };
+    assert_eq!(run_once(11), run_once(11));
+    assert_ne!(run_once(11), run_once(12));
+    let _ = DVector::<f64>::zeros(1);
+}
