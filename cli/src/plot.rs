@@ -79,7 +79,7 @@ pub fn learning_curves(
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
-        .margin(16)
+        .margin(24)
         .x_label_area_size(46)
         .y_label_area_size(64)
         .build_cartesian_2d(0f64..xmax as f64, (ymin - pad)..(ymax + pad))
@@ -88,6 +88,7 @@ pub fn learning_curves(
         .configure_mesh()
         .x_desc("rollouts")
         .y_desc(y_label)
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| plot_error(path, e))?;

@@ -107,6 +107,12 @@ impl Covariance {
         &self.lambda
     }
 
+    /// All eigenvector blocks, shared (`None`: identity). Lets a caller tell
+    /// that two covariances have the same eigenvectors without comparing them.
+    pub fn shared_psi(&self) -> Option<&Arc<Vec<DMatrix<f64>>>> {
+        self.psi.as_ref()
+    }
+
     /// Eigenvectors of block `d` (`None`: identity).
     pub fn psi(&self, d: usize) -> Option<&DMatrix<f64>> {
         self.psi.as_ref().map(|p| &p[d])

@@ -16,6 +16,8 @@
 //! unchanged when all rewards are scaled by c > 0 and survives rewards far
 //! below 1e-300.
 
+use std::sync::Arc;
+
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +60,18 @@ pub struct Power {
     pub form: WeightForm,
     /// Scratch for the weighted basis (steps x kernels), reused across rollouts.
     scratch: DMatrix<f64>,
+    /// (Phi Psi_d)^2 elementwise, per dimension, for the basis and
+    /// eigenvectors it was computed from: with it phi_t^T Sigma_d phi_t =
+    /// sum_k lambda_dk (Phi Psi_d)_tk^2 costs `kernels` operations per step.
+    /// The shipped explorers never change Psi, so it is computed once a run.
+    projections: Option<Projections>,
+}
+
+#[derive(Debug, Clone)]
+struct Projections {
+    basis: DMatrix<f64>,
+    psi: Option<Arc<Vec<DMatrix<f64>>>>,
+    squared: Vec<DMatrix<f64>>,
 }
 
 impl Power {
@@ -65,6 +79,36 @@ impl Power {
         Power {
             form,
             scratch: DMatrix::zeros(0, 0),
+            projections: None,
+        }
+    }
+
+    /// Fills the cache of squared projections if it is stale.
+    fn refresh_projections(&mut self, basis: &DMatrix<f64>, cov: &Covariance) {
+        let psi = cov.shared_psi();
+        let fresh = self.projections.as_ref().is_some_and(|p| {
+            let same_psi = match (&p.psi, psi) {
+                (None, None) => true,
+                (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                _ => false,
+            };
+            same_psi
+                && p.squared.len() == cov.dims()
+                && p.basis.shape() == basis.shape()
+                && p.basis.as_slice() == basis.as_slice()
+        });
+        if !fresh {
+            let squared = (0..cov.dims())
+                .map(|d| match cov.psi(d) {
+                    None => basis.map(|x| x * x),
+                    Some(p) => (basis * p).map(|x| x * x),
+                })
+                .collect();
+            self.projections = Some(Projections {
+                basis: basis.clone(),
+                psi: psi.cloned(),
+                squared,
+            });
         }
     }
 
@@ -96,32 +140,19 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     acc[0] + acc[1] + acc[2] + acc[3] + tail
 }
 
-/// phi_t^T Sigma_d phi_t for every sample t of the basis, into `out`:
-/// sum_i Sigma_ii phi_ti^2 + 2 sum_{i<j} Sigma_ij phi_ti phi_tj, over the
-/// basis's contiguous columns.
-fn quadratic_forms(basis: &DMatrix<f64>, cov: &Covariance, d: usize, out: &mut Vec<f64>) {
-    let (steps, k) = basis.shape();
-    let sigma = cov.block(d);
-    let b = basis.as_slice();
+/// phi_t^T Sigma_d phi_t = sum_k lambda_dk (Phi Psi_d)_tk^2 for every
+/// sample t, into `out`, from the squared projections of block d.
+fn quadratic_forms(
+    squared: &DMatrix<f64>,
+    lambda: nalgebra::DVectorView<'_, f64>,
+    out: &mut Vec<f64>,
+) {
+    let steps = squared.nrows();
     out.clear();
     out.resize(steps, 0.0);
-    for i in 0..k {
-        for j in i..k {
-            let c = if i == j {
-                sigma[(i, i)]
-            } else {
-                2.0 * sigma[(i, j)]
-            };
-            if c == 0.0 {
-                continue;
-            }
-            let (bi, bj) = (
-                &b[i * steps..(i + 1) * steps],
-                &b[j * steps..(j + 1) * steps],
-            );
-            for ((o, x), y) in out.iter_mut().zip(bi).zip(bj) {
-                *o += c * x * y;
-            }
+    for (col, &l) in squared.as_slice().chunks_exact(steps).zip(lambda.iter()) {
+        for (o, x) in out.iter_mut().zip(col) {
+            *o += l * x;
         }
     }
 }
@@ -155,9 +186,11 @@ impl Updater for Power {
         let mut weights = vec![0.0; steps];
         let mut stats = RolloutStats::default();
         let full = self.full_for(cov);
+        self.refresh_projections(basis, cov);
         let mut g = DVector::zeros(if full { 0 } else { dims * k });
         for d in 0..dims {
-            quadratic_forms(basis, cov, d, &mut phi_sigma_phi);
+            let squared = &self.projections.as_ref().expect("refreshed above").squared[d];
+            quadratic_forms(squared, cov.lambda_block(d), &mut phi_sigma_phi);
             for t in 0..steps {
                 weights[t] = if phi_sigma_phi[t] > 0.0 {
                     q[t] / phi_sigma_phi[t]
