@@ -1,0 +1,928 @@
+//! Property tests of the lower-bound updates: PoWER's mean update (Eq. 4),
+//! the exploration updates Eq. (6) / Eq. (8) with their clamps, and the
+//! beta_k R^-1 schedules.
+//!
+//! Every expectation is computed here, from the paper's equations, by
+//! explicit loops over rollouts j and time steps t:
+//!
+//!   Q_jt   = sum_{s >= t} r_js,
+//!   W_jt   = phi_t phi_t^T / (phi_t^T Sigma_j phi_t)   (full form),
+//!   W_jt   = diag(phi_t)^2 / (phi_t^T Sigma_j phi_t)    (diagonal form),
+//!   G_j    = sum_t Q_jt W_jt,
+//!   theta' = (sum_j G_j)^-1 sum_j G_j theta_j           (Eq. 4, eps_j = theta_j - theta),
+//!   L(th)  = -sum_j sum_t Q_jt (theta_j - th)^T W_jt (theta_j - th),
+//!   Lambda'= sum_j w_j (Psi^T eps_j)^2 / sum_j w_j,  w_j = sum_t Q_jt   (Eq. 6 / 8),
+//!
+//! never from the library's own intermediate results.
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use psearch::explorers::{
+    Correlated, DiagonalAdaptive, EigenLambda, Schedule, lower_bound_eigenvalues,
+};
+use psearch::nalgebra::{DMatrix, DVector};
+use psearch::policies::{Ijspeert, IjspeertConfig};
+use psearch::updaters::{Power, WeightForm};
+use psearch::{
+    AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, Outcome,
+    PolicyRepresentation, Rewards, Rollout, UpdateContext, Updater,
+};
+
+// ---------------------------------------------------------------------------
+// Random problems
+// ---------------------------------------------------------------------------
+
+/// An exploration covariance as the test knows it: Sigma_d = Psi_d diag(lambda_d) Psi_d^T.
+#[derive(Debug, Clone)]
+struct Sigma {
+    /// `None`: Psi = I (a diagonal Sigma).
+    psi: Option<Vec<DMatrix<f64>>>,
+    lambda: DVector<f64>,
+}
+
+impl Sigma {
+    fn block(&self, d: usize, k: usize) -> DMatrix<f64> {
+        let lam = DMatrix::from_diagonal(&self.lambda.rows(d * k, k).into_owned());
+        match &self.psi {
+            None => lam,
+            Some(p) => &p[d] * lam * p[d].transpose(),
+        }
+    }
+
+    fn covariance(&self, dims: usize, k: usize) -> Covariance {
+        match &self.psi {
+            None => Covariance::diagonal(dims, k, self.lambda.clone()),
+            Some(p) => Covariance::eigen(dims, k, Arc::new(p.clone()), self.lambda.clone()),
+        }
+        .expect("a valid covariance")
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Run {
+    theta: DVector<f64>,
+    rewards: Vec<f64>,
+    sigma: Sigma,
+}
+
+/// One PoWER update problem: a basis, the current mean and the reused rollouts.
+#[derive(Debug, Clone)]
+struct Case {
+    dims: usize,
+    k: usize,
+    steps: usize,
+    basis: DMatrix<f64>,
+    theta: DVector<f64>,
+    runs: Vec<Run>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Diagonal,
+    Either,
+}
+
+/// A random orthonormal k x k matrix (the Q of a random matrix).
+fn orthonormal(k: usize) -> impl Strategy<Value = DMatrix<f64>> {
+    prop::collection::vec(-1.0..1.0f64, k * k)
+        .prop_map(move |v| DMatrix::from_vec(k, k, v).qr().q())
+}
+
+fn sigma(dims: usize, k: usize, correlated: bool) -> BoxedStrategy<Sigma> {
+    let lambda = prop::collection::vec(0.1..10.0f64, dims * k).prop_map(DVector::from_vec);
+    if correlated {
+        (prop::collection::vec(orthonormal(k), dims), lambda)
+            .prop_map(|(p, l)| Sigma {
+                psi: Some(p),
+                lambda: l,
+            })
+            .boxed()
+    } else {
+        lambda
+            .prop_map(|l| Sigma {
+                psi: None,
+                lambda: l,
+            })
+            .boxed()
+    }
+}
+
+/// Rows of positive activations, each normalized to sum 1 (like phi_k / sum_j phi_j).
+fn basis(steps: usize, k: usize) -> impl Strategy<Value = DMatrix<f64>> {
+    prop::collection::vec(0.01..1.0f64, steps * k).prop_map(move |v| {
+        let mut b = DMatrix::from_row_slice(steps, k, &v);
+        for mut row in b.row_iter_mut() {
+            let s = row.sum();
+            row /= s;
+        }
+        b
+    })
+}
+
+/// `steps > kernels`, so every G_j is (generically) invertible.
+fn case(kind: Kind) -> impl Strategy<Value = Case> {
+    let corr = match kind {
+        Kind::Diagonal => Just(false).boxed(),
+        Kind::Either => any::<bool>().boxed(),
+    };
+    (1..=2usize, 1..=5usize, 1..=6usize, corr).prop_flat_map(|(dims, k, j, corr)| {
+        let n = dims * k;
+        ((k + 1)..=(3 * k + 8)).prop_flat_map(move |steps| {
+            let run = (
+                prop::collection::vec(-5.0..5.0f64, n),
+                prop::collection::vec(0.01..1.0f64, steps),
+                sigma(dims, k, corr),
+            );
+            (
+                basis(steps, k),
+                prop::collection::vec(-10.0..10.0f64, n),
+                prop::collection::vec(run, j),
+            )
+                .prop_map(move |(basis, theta, runs)| {
+                    let theta = DVector::from_vec(theta);
+                    let runs = runs
+                        .into_iter()
+                        .map(|(eps, rewards, sigma)| Run {
+                            theta: &theta + DVector::from_vec(eps),
+                            rewards,
+                            sigma,
+                        })
+                        .collect();
+                    Case {
+                        dims,
+                        k,
+                        steps,
+                        basis,
+                        theta,
+                        runs,
+                    }
+                })
+        })
+    })
+}
+
+// ---------------------------------------------------------------------------
+// Driving the library
+// ---------------------------------------------------------------------------
+
+/// Rollouts as the loop makes them: `Rollout::new`, then `power.prepare`.
+fn rollouts_with(case: &Case, power: &Power, rewards: impl Fn(&Run) -> Rewards) -> Vec<Rollout> {
+    case.runs
+        .iter()
+        .enumerate()
+        .map(|(j, run)| {
+            let cov = run.sigma.covariance(case.dims, case.k);
+            let mut r = Rollout::new(
+                j,
+                run.theta.clone(),
+                true,
+                Outcome::new(rewards(run)),
+                case.steps,
+                cov,
+            )
+            .unwrap();
+            r.stats = power.prepare(&r, &case.basis).unwrap();
+            r
+        })
+        .collect()
+}
+
+fn rollouts(case: &Case, power: &Power) -> Vec<Rollout> {
+    rollouts_with(case, power, |run| Rewards::Linear(run.rewards.clone()))
+}
+
+fn update(case: &Case, power: &mut Power, rollouts: &[&Rollout]) -> DVector<f64> {
+    let current = case.runs[0].sigma.covariance(case.dims, case.k);
+    power
+        .update(&UpdateContext {
+            theta: &case.theta,
+            reused: rollouts,
+            covariance: &current,
+            basis: &case.basis,
+        })
+        .unwrap()
+}
+
+fn power_update(case: &Case, form: WeightForm) -> DVector<f64> {
+    let mut power = Power { form };
+    let rs = rollouts(case, &power);
+    let refs: Vec<&Rollout> = rs.iter().collect();
+    update(case, &mut power, &refs)
+}
+
+// ---------------------------------------------------------------------------
+// Independent expectations
+// ---------------------------------------------------------------------------
+
+/// Q_t = sum_{s >= t} r_s.
+fn q_values(rewards: &[f64]) -> Vec<f64> {
+    (0..rewards.len())
+        .map(|t| rewards[t..].iter().sum())
+        .collect()
+}
+
+/// phi_t^T Sigma_jd phi_t.
+fn phi_sigma_phi(case: &Case, run: &Run, d: usize, t: usize) -> f64 {
+    let phi = case.basis.row(t).transpose();
+    (phi.transpose() * run.sigma.block(d, case.k) * &phi)[(0, 0)]
+}
+
+/// G_jd = sum_t Q_jt phi phi^T / (phi^T Sigma_jd phi).
+fn gram_full(case: &Case, run: &Run, d: usize) -> DMatrix<f64> {
+    let q = q_values(&run.rewards);
+    let mut g = DMatrix::zeros(case.k, case.k);
+    for t in 0..case.steps {
+        let phi = case.basis.row(t).transpose();
+        g += &phi * phi.transpose() * (q[t] / phi_sigma_phi(case, run, d, t));
+    }
+    g
+}
+
+/// diag(G_jd) of the diagonal form: sum_t Q_jt phi_i^2 / (phi^T Sigma_jd phi).
+fn gram_diag(case: &Case, run: &Run, d: usize) -> DVector<f64> {
+    let q = q_values(&run.rewards);
+    let mut g = DVector::zeros(case.k);
+    for t in 0..case.steps {
+        let w = q[t] / phi_sigma_phi(case, run, d, t);
+        for i in 0..case.k {
+            g[i] += w * case.basis[(t, i)].powi(2);
+        }
+    }
+    g
+}
+
+/// Eq. (4), full W_t: theta'_d = (sum_j G_jd)^-1 sum_j G_jd theta_jd.
+fn expected_full(case: &Case) -> DVector<f64> {
+    let k = case.k;
+    let mut out = DVector::zeros(case.dims * k);
+    for d in 0..case.dims {
+        let mut lhs = DMatrix::zeros(k, k);
+        let mut rhs = DVector::zeros(k);
+        for run in &case.runs {
+            let g = gram_full(case, run, d);
+            rhs += &g * run.theta.rows(d * k, k);
+            lhs += g;
+        }
+        let inv = lhs
+            .try_inverse()
+            .expect("sum_j G_j is invertible for steps > kernels");
+        out.rows_mut(d * k, k).copy_from(&(inv * rhs));
+    }
+    out
+}
+
+/// Eq. (4), diagonal W_t: a per-parameter G-weighted mean.
+fn expected_diag(case: &Case) -> DVector<f64> {
+    let k = case.k;
+    let mut num = DVector::zeros(case.dims * k);
+    let mut den = DVector::zeros(case.dims * k);
+    for run in &case.runs {
+        for d in 0..case.dims {
+            let g = gram_diag(case, run, d);
+            for i in 0..k {
+                num[d * k + i] += g[i] * run.theta[d * k + i];
+                den[d * k + i] += g[i];
+            }
+        }
+    }
+    num.component_div(&den)
+}
+
+/// The sampled lower bound L(theta') (up to a constant), by explicit sums over j and t.
+fn lower_bound(case: &Case, th: &DVector<f64>, form: WeightForm) -> f64 {
+    let k = case.k;
+    let mut total = 0.0;
+    for run in &case.runs {
+        let q = q_values(&run.rewards);
+        for d in 0..case.dims {
+            let e = run.theta.rows(d * k, k) - th.rows(d * k, k);
+            for t in 0..case.steps {
+                let phi = case.basis.row(t).transpose();
+                let quad = match form {
+                    WeightForm::Full => phi.dot(&e).powi(2),
+                    _ => (0..k).map(|i| phi[i].powi(2) * e[i].powi(2)).sum(),
+                };
+                total -= q[t] * quad / phi_sigma_phi(case, run, d, t);
+            }
+        }
+    }
+    total
+}
+
+/// The plain mean of the reused theta_j.
+fn mean_theta(case: &Case) -> DVector<f64> {
+    let mut m = DVector::zeros(case.theta.len());
+    for run in &case.runs {
+        m += &run.theta;
+    }
+    m / case.runs.len() as f64
+}
+
+/// max |theta| over the mean and the rollouts: the scale of the problem.
+fn scale(case: &Case) -> f64 {
+    case.runs
+        .iter()
+        .map(|r| r.theta.amax())
+        .fold(case.theta.amax(), f64::max)
+        .max(1.0)
+}
+
+fn max_diff(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).amax()
+}
+
+fn forms() -> impl Strategy<Value = WeightForm> {
+    prop_oneof![Just(WeightForm::Full), Just(WeightForm::Diagonal)]
+}
+
+fn expected(case: &Case, form: WeightForm) -> DVector<f64> {
+    match form {
+        WeightForm::Full => expected_full(case),
+        _ => expected_diag(case),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// PoWER, Eq. (4)
+// ---------------------------------------------------------------------------
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// 1. Diagonal Sigma, diagonal form: theta' is a convex combination of the
+    /// theta_j, coordinate by coordinate.
+    #[test]
+    fn diagonal_update_is_a_convex_combination(case in case(Kind::Diagonal)) {
+        let next = power_update(&case, WeightForm::Diagonal);
+        let tol = 1e-12 * scale(&case);
+        for i in 0..next.len() {
+            let lo = case.runs.iter().map(|r| r.theta[i]).fold(f64::INFINITY, f64::min);
+            let hi = case.runs.iter().map(|r| r.theta[i]).fold(f64::NEG_INFINITY, f64::max);
+            prop_assert!(next[i] >= lo - tol && next[i] <= hi + tol,
+                "theta'[{i}] = {} outside [{lo}, {hi}]", next[i]);
+        }
+    }
+
+    /// 3 (general). Both forms equal Eq. (4) computed here by loops over t,
+    /// for random rewards and random (diagonal or correlated) Sigma_j.
+    #[test]
+    fn update_matches_eq4_closed_form(case in case(Kind::Either), form in forms()) {
+        let next = power_update(&case, form);
+        let want = expected(&case, form);
+        let err = max_diff(&next, &want);
+        prop_assert!(err <= 1e-9 * scale(&case), "{form:?}: |theta' - closed form| = {err:e}\n{next}\n{want}");
+    }
+
+    /// 2. Scaling every reward by c > 0, reporting the rewards as
+    /// log-rewards far below double range, and permuting the reused
+    /// rollouts all leave theta' unchanged.
+    #[test]
+    fn update_is_invariant_to_reward_scale_and_order(
+        case in case(Kind::Either),
+        form in forms(),
+        exponent in -300.0..300.0f64,
+        log_shift in -5000.0..-800.0f64,
+        seed in any::<u64>(),
+    ) {
+        let mut power = Power { form };
+        let base = rollouts(&case, &power);
+        let refs: Vec<&Rollout> = base.iter().collect();
+        let reference = update(&case, &mut power, &refs);
+        let tol = 1e-9 * scale(&case);
+
+        for c in [1e-300, 10f64.powf(exponent), 1e300 / case.steps as f64] {
+            let scaled = rollouts_with(&case, &power, |run| Rewards::Linear(run.rewards.iter().map(|r| r * c).collect()));
+            let refs: Vec<&Rollout> = scaled.iter().collect();
+            let got = update(&case, &mut power, &refs);
+            prop_assert!(max_diff(&got, &reference) <= tol, "c = {c:e}: {got} vs {reference}");
+        }
+        for shift in [-5000.0, log_shift] {
+            let logs = rollouts_with(&case, &power, |run| Rewards::Log(run.rewards.iter().map(|r| r.ln() + shift).collect()));
+            prop_assert!(logs.iter().all(|r| r.ret() == 0.0), "these returns underflow as doubles");
+            let refs: Vec<&Rollout> = logs.iter().collect();
+            let got = update(&case, &mut power, &refs);
+            prop_assert!(max_diff(&got, &reference) <= tol, "log r - {}: {got} vs {reference}", -shift);
+        }
+        // A permutation of the reused rollouts (Fisher-Yates from the seed).
+        let mut order: Vec<usize> = (0..base.len()).collect();
+        let mut s = seed;
+        for i in (1..order.len()).rev() {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            order.swap(i, (s >> 33) as usize % (i + 1));
+        }
+        let refs: Vec<&Rollout> = order.iter().map(|&i| &base[i]).collect();
+        let got = update(&case, &mut power, &refs);
+        prop_assert!(max_diff(&got, &reference) <= tol, "order {order:?}: {got} vs {reference}");
+    }
+
+    /// 3. Equal rewards, equal Sigma_j, equal per-step profiles: every G_j is
+    /// the same, so theta' = theta + mean eps, in both forms (the full form
+    /// also against the loop-over-t closed form).
+    #[test]
+    fn equal_rollout_weights_give_the_mean(mut case in case(Kind::Either), form in forms()) {
+        let (rewards, sigma) = (case.runs[0].rewards.clone(), case.runs[0].sigma.clone());
+        for run in &mut case.runs {
+            run.rewards = rewards.clone();
+            run.sigma = sigma.clone();
+        }
+        let next = power_update(&case, form);
+        let tol = 1e-9 * scale(&case);
+        let eps_mean = case.runs.iter().fold(DVector::zeros(case.theta.len()), |acc, r| acc + (&r.theta - &case.theta))
+            / case.runs.len() as f64;
+        let plain = &case.theta + eps_mean;
+        prop_assert!(max_diff(&plain, &mean_theta(&case)) <= 1e-12 * scale(&case));
+        prop_assert!(max_diff(&next, &plain) <= tol, "{form:?}: {next} vs mean {plain}");
+        prop_assert!(max_diff(&next, &expected(&case, form)) <= tol);
+    }
+
+    /// 4. One rollout carries all the reward (the others exactly zero, as
+    /// linear zeros or as log-rewards of -inf): theta' lands on it.
+    #[test]
+    fn one_rewarded_rollout_takes_the_mean(case in case(Kind::Either), form in forms(), pick in any::<prop::sample::Index>(), log in any::<bool>()) {
+        let chosen = pick.index(case.runs.len());
+        let mut power = Power { form };
+        let target = case.runs[chosen].theta.clone();
+        let rs = rollouts_with(&case, &power, |run| {
+            let this = std::ptr::eq(run, &case.runs[chosen]);
+            match (this, log) {
+                (true, false) => Rewards::Linear(run.rewards.clone()),
+                (true, true) => Rewards::Log(run.rewards.iter().map(|r| r.ln()).collect()),
+                (false, false) => Rewards::Linear(vec![0.0; run.rewards.len()]),
+                (false, true) => Rewards::Log(vec![f64::NEG_INFINITY; run.rewards.len()]),
+            }
+        });
+        let refs: Vec<&Rollout> = rs.iter().collect();
+        let next = update(&case, &mut power, &refs);
+        prop_assert!(max_diff(&next, &target) <= 1e-9 * scale(&case), "{form:?}: {next} vs {target}");
+
+        // And when no rollout carries any reward, theta stays where it is.
+        let none = rollouts_with(&case, &power, |run| Rewards::Linear(vec![0.0; run.rewards.len()]));
+        let refs: Vec<&Rollout> = none.iter().collect();
+        prop_assert_eq!(update(&case, &mut power, &refs), case.theta.clone());
+    }
+
+    /// 5. theta' maximizes the sampled lower bound: no perturbation, in
+    /// either sign, increases L (full W_t for the full form, diag(W_t) for
+    /// the diagonal one).
+    #[test]
+    fn update_maximizes_the_sampled_lower_bound(
+        case in case(Kind::Either),
+        form in forms(),
+        deltas in prop::collection::vec((prop::collection::vec(-1.0..1.0f64, 10), -3.0..0.5f64), 8),
+    ) {
+        let next = power_update(&case, form);
+        let best = lower_bound(&case, &next, form);
+        prop_assert!(best <= 0.0);
+        for (dir, e) in &deltas {
+            let delta = DVector::from_fn(next.len(), |i, _| dir[i % dir.len()] * 10f64.powf(*e) * scale(&case));
+            for sign in [1.0, -1.0] {
+                let moved = lower_bound(&case, &(&next + &delta * sign), form);
+                prop_assert!(moved <= best + 1e-11 * best.abs(),
+                    "{form:?}: L(theta' {} delta) = {moved} > L(theta') = {best} (|delta| = {:e})",
+                    if sign > 0.0 { "+" } else { "-" }, delta.norm());
+            }
+        }
+    }
+}
+
+/// 3/5 on the benchmark's own basis (201 samples, 10 normalized Gaussian
+/// kernels of the Ijspeert primitive), with exploration from beta R^-1.
+#[test]
+fn closed_form_and_lower_bound_on_the_benchmark_basis() {
+    let policy = ijspeert(1, 10);
+    let k = 10;
+    let explorer = EigenLambda {
+        beta_0: 2000.0,
+        clamp: [0.1, 300.0],
+    }
+    .build(&policy, &BuildContext::default())
+    .unwrap();
+    let cov = explorer.covariance().clone();
+    let psi = cov.psi(0).unwrap().clone();
+    let sigma = Sigma {
+        psi: Some(vec![psi]),
+        lambda: cov.lambda().clone(),
+    };
+    let theta = DVector::from_fn(k, |i, _| 30.0 * (i as f64).sin());
+    let runs = (0..10)
+        .map(|j| {
+            let mut eps = DVector::zeros(k);
+            cov.sample(&mut psearch::rollout_rng(7, j), &mut eps);
+            let rewards = (0..201)
+                .map(|t| (-((t as f64 / 23.0).sin() - 0.01 * eps[j % k]).powi(2)).exp() / 201.0)
+                .collect();
+            Run {
+                theta: &theta + eps,
+                rewards,
+                sigma: sigma.clone(),
+            }
+        })
+        .collect();
+    let case = Case {
+        dims: 1,
+        k,
+        steps: 201,
+        basis: policy.basis().clone(),
+        theta,
+        runs,
+    };
+    for form in [WeightForm::Full, WeightForm::Diagonal] {
+        let next = power_update(&case, form);
+        let want = expected(&case, form);
+        assert!(
+            max_diff(&next, &want) <= 1e-8 * scale(&case),
+            "{form:?}: {next} vs {want}"
+        );
+        let best = lower_bound(&case, &next, form);
+        for i in 0..k {
+            for h in [1e-3, 1.0] {
+                let mut moved = next.clone();
+                moved[i] += h;
+                assert!(lower_bound(&case, &moved, form) <= best + 1e-11 * best.abs());
+                moved[i] -= 2.0 * h;
+                assert!(lower_bound(&case, &moved, form) <= best + 1e-11 * best.abs());
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Eq. (6) and Eq. (8)
+// ---------------------------------------------------------------------------
+
+fn ijspeert(dims: usize, k: usize) -> Ijspeert {
+    let cfg = IjspeertConfig {
+        kernels: k,
+        start: Some(vec![0.0; dims]),
+        goal: Some(vec![1.0; dims]),
+        ..Default::default()
+    };
+    Ijspeert::new(&cfg, &BuildContext::default()).unwrap()
+}
+
+/// Eq. (6)/(8) by hand: sum_j w_j (Psi^T eps_j)^2 / sum_j w_j, w_j = sum_t Q_jt,
+/// with Psi as the test knows it.
+fn expected_lambda(
+    dims: usize,
+    k: usize,
+    psi: Option<&[DMatrix<f64>]>,
+    theta: &DVector<f64>,
+    runs: &[(DVector<f64>, Vec<f64>)],
+) -> DVector<f64> {
+    let mut num = DVector::zeros(dims * k);
+    let mut den = 0.0;
+    for (th, rewards) in runs {
+        let w: f64 = q_values(rewards).iter().sum();
+        let eps = th - theta;
+        for d in 0..dims {
+            let e = eps.rows(d * k, k).into_owned();
+            let coords = match psi {
+                None => e,
+                Some(p) => p[d].transpose() * e,
+            };
+            for i in 0..k {
+                num[d * k + i] += w * coords[i].powi(2);
+            }
+        }
+        den += w;
+    }
+    num / den
+}
+
+fn plain_rollouts(
+    cov: &Covariance,
+    runs: &[(DVector<f64>, Vec<f64>)],
+    rewards: impl Fn(&[f64]) -> Rewards,
+) -> Vec<Rollout> {
+    runs.iter()
+        .enumerate()
+        .map(|(j, (th, r))| {
+            Rollout::new(
+                j,
+                th.clone(),
+                true,
+                Outcome::new(rewards(r)),
+                r.len(),
+                cov.clone(),
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+fn sym_eigenvalues(m: &DMatrix<f64>) -> DVector<f64> {
+    m.clone().symmetric_eigen().eigenvalues
+}
+
+/// Orthonormality and reconstruction of a covariance held in eigen form,
+/// checked on the dense matrix.
+fn check_eigen_form(cov: &Covariance) -> Result<(), TestCaseError> {
+    let k = cov.kernels();
+    for d in 0..cov.dims() {
+        if let Some(p) = cov.psi(d) {
+            let err = (p.transpose() * p - DMatrix::identity(k, k)).amax();
+            prop_assert!(err <= 1e-10, "Psi^T Psi - I = {err:e}");
+        }
+    }
+    let s = cov.dense();
+    let asym = (&s - s.transpose()).amax();
+    prop_assert!(
+        asym <= 1e-12 * s.amax().max(f64::MIN_POSITIVE),
+        "Sigma not symmetric: {asym:e}"
+    );
+    let ev = sym_eigenvalues(&s);
+    prop_assert!(
+        ev.min() >= -1e-10 * ev.amax(),
+        "Sigma has eigenvalue {}",
+        ev.min()
+    );
+    prop_assert!(
+        cov.lambda().iter().all(|&l| l >= 0.0),
+        "negative eigenvalue {}",
+        cov.lambda()
+    );
+    Ok(())
+}
+
+/// Rollouts for the exploration update: thetas around a mean, rewards in
+/// [0, 1] (some exactly zero), over a few steps.
+fn adapt_runs(n: usize) -> impl Strategy<Value = (DVector<f64>, Vec<(DVector<f64>, Vec<f64>)>)> {
+    let reward = prop_oneof![1 => Just(0.0), 4 => 0.0..1.0f64];
+    let run = (
+        prop::collection::vec(-50.0..50.0f64, n),
+        prop::collection::vec(reward, 1..6),
+    );
+    (
+        prop::collection::vec(-10.0..10.0f64, n),
+        prop::collection::vec(run, 1..8),
+    )
+        .prop_map(|(theta, runs)| {
+            let theta = DVector::from_vec(theta);
+            let runs = runs
+                .into_iter()
+                .map(|(e, r)| (&theta + DVector::from_vec(e), r))
+                .collect();
+            (theta, runs)
+        })
+}
+
+fn has_reward(runs: &[(DVector<f64>, Vec<f64>)]) -> bool {
+    runs.iter().any(|(_, r)| r.iter().any(|&v| v > 0.0))
+}
+
+fn relative_close(a: &DVector<f64>, b: &DVector<f64>, rel: f64) -> bool {
+    a.iter()
+        .zip(b.iter())
+        .all(|(x, y)| (x - y).abs() <= rel * y.abs().max(1e-300) + 1e-300)
+}
+
+/// The dimension count and kernels of the adaptation problems, and a
+/// random covariance with a random mean and rollouts around it.
+fn eq8_problem() -> impl Strategy<
+    Value = (
+        usize,
+        usize,
+        Sigma,
+        DVector<f64>,
+        Vec<(DVector<f64>, Vec<f64>)>,
+    ),
+> {
+    (1..=2usize, 1..=6usize, any::<bool>()).prop_flat_map(|(dims, k, corr)| {
+        (
+            Just(dims),
+            Just(k),
+            sigma(dims, k, corr),
+            adapt_runs(dims * k),
+        )
+            .prop_map(|(dims, k, s, (theta, runs))| (dims, k, s, theta, runs))
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// 6. Eq. (6) (Psi = I) and Eq. (8) (random orthonormal Psi) equal the
+    /// hand-computed weighted average, are non-negative, and do not change
+    /// when the rewards are scaled or reported as log-rewards far below
+    /// double range.
+    #[test]
+    fn lower_bound_eigenvalues_are_the_weighted_average((dims, k, sigma, theta, runs) in eq8_problem()) {
+        let cov = sigma.covariance(dims, k);
+        let rs = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.to_vec()));
+        let refs: Vec<&Rollout> = rs.iter().collect();
+        let got = lower_bound_eigenvalues(&cov, &theta, &refs);
+        if !has_reward(&runs) {
+            prop_assert!(got.is_none());
+            return Ok(());
+        }
+        let got = got.unwrap();
+        let want = expected_lambda(dims, k, sigma.psi.as_deref(), &theta, &runs);
+        prop_assert!(got.iter().all(|&l| l >= 0.0));
+        prop_assert!(relative_close(&got, &want, 1e-10) || max_diff(&got, &want) <= 1e-12 * want.amax(),
+            "Eq. (8): {got} vs {want}");
+        for c in [1e-300, 1e300 / 10.0] {
+            let scaled = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.iter().map(|v| v * c).collect()));
+            let refs: Vec<&Rollout> = scaled.iter().collect();
+            let again = lower_bound_eigenvalues(&cov, &theta, &refs).unwrap();
+            prop_assert!(max_diff(&again, &got) <= 1e-9 * got.amax(), "c = {c:e}: {again} vs {got}");
+        }
+        let logs = plain_rollouts(&cov, &runs, |r| Rewards::Log(r.iter().map(|v| v.ln() - 5000.0).collect()));
+        let refs: Vec<&Rollout> = logs.iter().collect();
+        let again = lower_bound_eigenvalues(&cov, &theta, &refs).unwrap();
+        prop_assert!(max_diff(&again, &got) <= 1e-9 * got.amax(), "log r - 5000: {again} vs {got}");
+    }
+
+    /// 6. The adaptive explorers (Eq. 6 diagonal, Eq. 8 eigen-Lambda) after
+    /// any number of adaptations: each step is clamp(Eq. (8)) relative to the
+    /// initial eigenvalues, Psi stays the initial orthonormal Psi, and Sigma
+    /// stays symmetric positive semi-definite.
+    #[test]
+    fn adaptive_explorers_stay_clamped_and_psd(
+        dims in 1..=2usize,
+        k in 1..=10usize,
+        eigen in any::<bool>(),
+        clamp in (0.01..1.0f64, 1.0..1000.0f64),
+        variance in 1.0..5000.0f64,
+        steps in prop::collection::vec(adapt_runs(20), 1..12),
+    ) {
+        let policy = ijspeert(dims, k);
+        let clamp = [clamp.0, clamp.1];
+        let mut explorer: Box<dyn Explorer> = if eigen {
+            EigenLambda { beta_0: variance, clamp }.build(&policy, &BuildContext::default()).unwrap()
+        } else {
+            DiagonalAdaptive { variance, variances: None, clamp }.build(&policy, &BuildContext::default()).unwrap()
+        };
+        let initial = explorer.covariance().clone();
+        check_eigen_form(&initial)?;
+        prop_assert_eq!(initial.is_diagonal(), !eigen);
+        if eigen {
+            // Sigma_0 = beta_0 R^-1, with R from an A2 built here.
+            let want = r_inverse(k) * variance;
+            for d in 0..dims {
+                let err = (initial.block(d) - &want).amax();
+                prop_assert!(err <= 1e-9 * want.amax(), "Sigma_0 block {d} differs from beta_0 R^-1 by {err:e}");
+            }
+        }
+        let psi: Vec<Option<DMatrix<f64>>> = (0..dims).map(|d| initial.psi(d).cloned()).collect();
+        let n = dims * k;
+        for (theta, runs) in &steps {
+            let theta = theta.rows(0, n).into_owned();
+            let runs: Vec<(DVector<f64>, Vec<f64>)> = runs.iter().map(|(th, r)| (th.rows(0, n).into_owned(), r.clone())).collect();
+            let before = explorer.covariance().clone();
+            let rs = plain_rollouts(&before, &runs, |r| Rewards::Linear(r.to_vec()));
+            let refs: Vec<&Rollout> = rs.iter().collect();
+            explorer.adapt(&AdaptContext { theta: &theta, reused: &refs, rollouts_done: rs.len() }).unwrap();
+            let now = explorer.covariance();
+            check_eigen_form(now)?;
+            for (d, p) in psi.iter().enumerate() {
+                prop_assert_eq!(now.psi(d), p.as_ref(), "Psi changed");
+            }
+            let want = if has_reward(&runs) {
+                let blocks: Option<Vec<DMatrix<f64>>> = psi.iter().cloned().collect();
+                let raw = expected_lambda(dims, k, blocks.as_deref(), &theta, &runs);
+                raw.zip_map(initial.lambda(), |v, l0| v.max(clamp[0] * l0).min(clamp[1] * l0))
+            } else {
+                before.lambda().clone()
+            };
+            prop_assert!(relative_close(now.lambda(), &want, 1e-9), "{} vs {}", now.lambda(), want);
+            for (l, l0) in now.lambda().iter().zip(initial.lambda().iter()) {
+                prop_assert!(*l >= clamp[0] * l0 && *l <= clamp[1] * l0, "{l} outside {clamp:?} x {l0}");
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// beta_k schedules (7)
+// ---------------------------------------------------------------------------
+
+/// R^-1 with R = A2^T A2 and A2 the paper's (n+2) x n second-difference
+/// matrix, built and inverted here (nalgebra's LU inverse).
+fn r_inverse(n: usize) -> DMatrix<f64> {
+    let a2 = DMatrix::from_fn(n + 2, n, |i, j| match i as i64 - j as i64 {
+        0 | 2 => 1.0,
+        1 => -2.0,
+        _ => 0.0,
+    });
+    (a2.transpose() * a2)
+        .try_inverse()
+        .expect("R is invertible")
+}
+
+const KS: [usize; 12] = [0, 1, 10, 30, 59, 60, 61, 90, 120, 300, 1200, 100_000];
+
+#[test]
+fn schedules_follow_their_formulas() {
+    let beta_0 = 3000.0;
+    let tanh = Schedule::Tanh {
+        center: 60.0,
+        width: 30.0,
+    };
+    for k in KS {
+        let kf = k as f64;
+        let want = beta_0 * (1.0 - ((kf - 60.0) / 30.0).tanh()) / 2.0;
+        let got = beta_0 * tanh.factor(k);
+        assert!(
+            (got - want).abs() <= 1e-12 * beta_0,
+            "tanh at k = {k}: {got} vs {want}"
+        );
+    }
+    assert_eq!(tanh.factor(60), 0.5);
+    assert!((tanh.factor(0) - (1.0 + 2f64.tanh()) / 2.0).abs() < 1e-15);
+    assert!(tanh.factor(100_000) >= 0.0 && tanh.factor(100_000) < 1e-15);
+    for c in [1.0, 25.0, 300.0] {
+        let hyp = Schedule::Hyperbolic { c };
+        for k in KS {
+            let want = beta_0 * c / (c + k as f64);
+            assert!(
+                (beta_0 * hyp.factor(k) - want).abs() <= 1e-12 * beta_0,
+                "hyperbolic c = {c} at k = {k}"
+            );
+        }
+        assert_eq!(hyp.factor(0), 1.0);
+    }
+    assert_eq!(Schedule::Constant.factor(1234), 1.0);
+    // The config defaults are the paper's baseline: center 60, width 30.
+    let parsed: Schedule = psearch::serde_json::from_str(r#"{"type": "tanh"}"#).unwrap();
+    assert_eq!(parsed, tanh);
+}
+
+/// 7. The correlated explorer's Sigma after adapt at k is beta_k R^-1, for
+/// every schedule, compared densely with an inverse computed here.
+#[test]
+fn correlated_explorer_is_beta_k_r_inverse() {
+    let beta_0 = 2000.0;
+    for (dims, k) in [(1, 10), (2, 4), (1, 1), (3, 7)] {
+        let policy = ijspeert(dims, k);
+        let r_inv = r_inverse(k);
+        let schedules = [
+            Schedule::Constant,
+            Schedule::Tanh {
+                center: 60.0,
+                width: 30.0,
+            },
+            Schedule::Tanh {
+                center: 5.0,
+                width: 2.0,
+            },
+            Schedule::Hyperbolic { c: 50.0 },
+        ];
+        for schedule in &schedules {
+            let cfg: Box<dyn ExplorerConfig> = Box::new(Correlated {
+                beta_0,
+                schedule: *schedule,
+            });
+            // Through the registry, as a config file would build it.
+            let json = psearch::serde_json::to_string(&cfg).unwrap();
+            let cfg: Box<dyn ExplorerConfig> = psearch::serde_json::from_str(&json).unwrap();
+            let mut explorer = cfg.build(&policy, &BuildContext::default()).unwrap();
+            let want0 = &r_inv * beta_0;
+            let dense = explorer.covariance().dense();
+            assert!(
+                blockdiag_close(&dense, &want0, dims, k),
+                "{schedule:?} initial Sigma"
+            );
+            let theta = DVector::zeros(dims * k);
+            for kk in KS {
+                explorer
+                    .adapt(&AdaptContext {
+                        theta: &theta,
+                        reused: &[],
+                        rollouts_done: kk,
+                    })
+                    .unwrap();
+                let factor = paper_factor(schedule, kk as f64);
+                let want = &r_inv * (beta_0 * factor);
+                let dense = explorer.covariance().dense();
+                assert!(
+                    blockdiag_close(&dense, &want, dims, k),
+                    "{schedule:?} at k = {kk} (dims {dims}, kernels {k})"
+                );
+                check_eigen_form(explorer.covariance()).unwrap();
+            }
+        }
+    }
+}
+
+/// beta_k / beta_0 as the paper and the benchmark write it.
+fn paper_factor(schedule: &Schedule, k: f64) -> f64 {
+    match *schedule {
+        Schedule::Constant => 1.0,
+        Schedule::Tanh { center, width } => (1.0 - ((k - center) / width).tanh()) / 2.0,
+        Schedule::Hyperbolic { c } => c / (c + k),
+    }
+}
+
+/// `dense` is blockdiag(block, ..., block) to 1e-9 of the block's largest entry.
+fn blockdiag_close(dense: &DMatrix<f64>, block: &DMatrix<f64>, dims: usize, k: usize) -> bool {
+    let want = DMatrix::from_fn(dims * k, dims * k, |i, j| {
+        if i / k == j / k {
+            block[(i % k, j % k)]
+        } else {
+            0.0
+        }
+    });
+    let err = (dense - &want).amax();
+    err <= 1e-9 * block.amax().max(f64::MIN_POSITIVE) || (block.amax() < 1e-300 && err == 0.0)
+}
