@@ -277,8 +277,11 @@ fn workspace() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// A shipped experiment's name, policy and explorer.
+type Shipped = (String, Box<dyn PolicyRepresentation>, Box<dyn Explorer>);
+
 /// The explorer of each shipped Fig. 3 experiment, with its policy.
-fn shipped() -> Vec<(String, Box<dyn PolicyRepresentation>, Box<dyn Explorer>)> {
+fn shipped() -> Vec<Shipped> {
     let dir = workspace().join("experiments/fig3");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()

@@ -232,9 +232,9 @@ fn phi_sigma_phi(case: &Case, run: &Run, d: usize, t: usize) -> f64 {
 fn gram_full(case: &Case, run: &Run, d: usize) -> DMatrix<f64> {
     let q = q_values(&run.rewards);
     let mut g = DMatrix::zeros(case.k, case.k);
-    for t in 0..case.steps {
+    for (t, qt) in q.iter().enumerate() {
         let phi = case.basis.row(t).transpose();
-        g += &phi * phi.transpose() * (q[t] / phi_sigma_phi(case, run, d, t));
+        g += &phi * phi.transpose() * (qt / phi_sigma_phi(case, run, d, t));
     }
     g
 }
@@ -243,8 +243,8 @@ fn gram_full(case: &Case, run: &Run, d: usize) -> DMatrix<f64> {
 fn gram_diag(case: &Case, run: &Run, d: usize) -> DVector<f64> {
     let q = q_values(&run.rewards);
     let mut g = DVector::zeros(case.k);
-    for t in 0..case.steps {
-        let w = q[t] / phi_sigma_phi(case, run, d, t);
+    for (t, qt) in q.iter().enumerate() {
+        let w = qt / phi_sigma_phi(case, run, d, t);
         for i in 0..case.k {
             g[i] += w * case.basis[(t, i)].powi(2);
         }
@@ -297,13 +297,13 @@ fn lower_bound(case: &Case, th: &DVector<f64>, form: WeightForm) -> f64 {
         let q = q_values(&run.rewards);
         for d in 0..case.dims {
             let e = run.theta.rows(d * k, k) - th.rows(d * k, k);
-            for t in 0..case.steps {
+            for (t, qt) in q.iter().enumerate() {
                 let phi = case.basis.row(t).transpose();
                 let quad = match form {
                     WeightForm::Full => phi.dot(&e).powi(2),
                     _ => (0..k).map(|i| phi[i].powi(2) * e[i].powi(2)).sum(),
                 };
-                total -= q[t] * quad / phi_sigma_phi(case, run, d, t);
+                total -= qt * quad / phi_sigma_phi(case, run, d, t);
             }
         }
     }
@@ -350,7 +350,7 @@ fn expected(case: &Case, form: WeightForm) -> DVector<f64> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
-    /// 1. Diagonal Sigma, diagonal form: theta' is a convex combination of the
+    /// (1) Diagonal Sigma, diagonal form: theta' is a convex combination of the
     /// theta_j, coordinate by coordinate.
     #[test]
     fn diagonal_update_is_a_convex_combination(case in case(Kind::Diagonal)) {
@@ -364,7 +364,7 @@ proptest! {
         }
     }
 
-    /// 3 (general). Both forms equal Eq. (4) computed here by loops over t,
+    /// (3, general) Both forms equal Eq. (4) computed here by loops over t,
     /// for random rewards and random (diagonal or correlated) Sigma_j.
     #[test]
     fn update_matches_eq4_closed_form(case in case(Kind::Either), form in forms()) {
@@ -374,7 +374,7 @@ proptest! {
         prop_assert!(err <= 1e-9 * scale(&case), "{form:?}: |theta' - closed form| = {err:e}\n{next}\n{want}");
     }
 
-    /// 2. Scaling every reward by c > 0, reporting the rewards as
+    /// (2) Scaling every reward by c > 0, reporting the rewards as
     /// log-rewards far below double range, and permuting the reused
     /// rollouts all leave theta' unchanged.
     #[test]
@@ -416,7 +416,7 @@ proptest! {
         prop_assert!(max_diff(&got, &reference) <= tol, "order {order:?}: {got} vs {reference}");
     }
 
-    /// 3. Equal rewards, equal Sigma_j, equal per-step profiles: every G_j is
+    /// (3) Equal rewards, equal Sigma_j, equal per-step profiles: every G_j is
     /// the same, so theta' = theta + mean eps, in both forms (the full form
     /// also against the loop-over-t closed form).
     #[test]
@@ -436,7 +436,7 @@ proptest! {
         prop_assert!(max_diff(&next, &expected(&case, form)) <= tol);
     }
 
-    /// 4. One rollout carries all the reward (the others exactly zero, as
+    /// (4) One rollout carries all the reward (the others exactly zero, as
     /// linear zeros or as log-rewards of -inf): theta' lands on it.
     #[test]
     fn one_rewarded_rollout_takes_the_mean(case in case(Kind::Either), form in forms(), pick in any::<prop::sample::Index>(), log in any::<bool>()) {
@@ -462,7 +462,7 @@ proptest! {
         prop_assert_eq!(update(&case, &mut power, &refs), case.theta.clone());
     }
 
-    /// 5. theta' maximizes the sampled lower bound: no perturbation, in
+    /// (5) theta' maximizes the sampled lower bound: no perturbation, in
     /// either sign, increases L (full W_t for the full form, diag(W_t) for
     /// the diagonal one).
     #[test]
@@ -486,7 +486,7 @@ proptest! {
     }
 }
 
-/// 3/5 on the benchmark's own basis (201 samples, 10 normalized Gaussian
+/// (3) and (5) on the benchmark's own basis (201 samples, 10 normalized Gaussian
 /// kernels of the Ijspeert primitive), with exploration from beta R^-1.
 #[test]
 fn closed_form_and_lower_bound_on_the_benchmark_basis() {
@@ -645,9 +645,12 @@ fn check_eigen_form(cov: &Covariance) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+/// (theta_j, rewards r_jt) of the rollouts an exploration update reuses.
+type Runs = Vec<(DVector<f64>, Vec<f64>)>;
+
 /// Rollouts for the exploration update: thetas around a mean, rewards in
 /// [0, 1] (some exactly zero), over a few steps.
-fn adapt_runs(n: usize) -> impl Strategy<Value = (DVector<f64>, Vec<(DVector<f64>, Vec<f64>)>)> {
+fn adapt_runs(n: usize) -> impl Strategy<Value = (DVector<f64>, Runs)> {
     let reward = prop_oneof![1 => Just(0.0), 4 => 0.0..1.0f64];
     let run = (
         prop::collection::vec(-50.0..50.0f64, n),
@@ -679,15 +682,7 @@ fn relative_close(a: &DVector<f64>, b: &DVector<f64>, rel: f64) -> bool {
 
 /// The dimension count and kernels of the adaptation problems, and a
 /// random covariance with a random mean and rollouts around it.
-fn eq8_problem() -> impl Strategy<
-    Value = (
-        usize,
-        usize,
-        Sigma,
-        DVector<f64>,
-        Vec<(DVector<f64>, Vec<f64>)>,
-    ),
-> {
+fn eq8_problem() -> impl Strategy<Value = (usize, usize, Sigma, DVector<f64>, Runs)> {
     (1..=2usize, 1..=6usize, any::<bool>()).prop_flat_map(|(dims, k, corr)| {
         (
             Just(dims),
@@ -702,7 +697,7 @@ fn eq8_problem() -> impl Strategy<
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
-    /// 6. Eq. (6) (Psi = I) and Eq. (8) (random orthonormal Psi) equal the
+    /// (6) Eq. (6) (Psi = I) and Eq. (8) (random orthonormal Psi) equal the
     /// hand-computed weighted average, are non-negative, and do not change
     /// when the rewards are scaled or reported as log-rewards far below
     /// double range.
@@ -733,7 +728,7 @@ proptest! {
         prop_assert!(max_diff(&again, &got) <= 1e-9 * got.amax(), "log r - 5000: {again} vs {got}");
     }
 
-    /// 6. The adaptive explorers (Eq. 6 diagonal, Eq. 8 eigen-Lambda) after
+    /// (6) The adaptive explorers (Eq. 6 diagonal, Eq. 8 eigen-Lambda) after
     /// any number of adaptations: each step is clamp(Eq. (8)) relative to the
     /// initial eigenvalues, Psi stays the initial orthonormal Psi, and Sigma
     /// stays symmetric positive semi-definite.
@@ -848,7 +843,7 @@ fn schedules_follow_their_formulas() {
     assert_eq!(parsed, tanh);
 }
 
-/// 7. The correlated explorer's Sigma after adapt at k is beta_k R^-1, for
+/// (7) The correlated explorer's Sigma after adapt at k is beta_k R^-1, for
 /// every schedule, compared densely with an inverse computed here.
 #[test]
 fn correlated_explorer_is_beta_k_r_inverse() {
