@@ -52,6 +52,16 @@ impl Rewards {
                     acc += r[t];
                     q[t] = acc.ln();
                 }
+                if acc.is_infinite() {
+                    // Finite rewards whose sum overflows: sum them relative
+                    // to the largest, so Q_t stays finite in log space.
+                    let max = r.iter().copied().fold(0.0, f64::max);
+                    let mut acc = 0.0;
+                    for t in (0..r.len()).rev() {
+                        acc += r[t] / max;
+                        q[t] = acc.ln() + max.ln();
+                    }
+                }
                 Ok(q)
             }
             Rewards::Log(lr) => {
