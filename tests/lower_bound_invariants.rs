@@ -391,7 +391,8 @@ proptest! {
         let reference = update(&case, &mut power, &refs);
         let tol = 1e-9 * scale(&case);
 
-        for c in [1e-300, 10f64.powf(exponent), 1e300 / case.steps as f64] {
+        // The last c makes every reward finite (r <= 1) but their sum overflow.
+        for c in [1e-300, 10f64.powf(exponent), 1e300 / case.steps as f64, 0.5 * f64::MAX] {
             let scaled = rollouts_with(&case, &power, |run| Rewards::Linear(run.rewards.iter().map(|r| r * c).collect()));
             let refs: Vec<&Rollout> = scaled.iter().collect();
             let got = update(&case, &mut power, &refs);
@@ -716,7 +717,7 @@ proptest! {
         prop_assert!(got.iter().all(|&l| l >= 0.0));
         prop_assert!(relative_close(&got, &want, 1e-10) || max_diff(&got, &want) <= 1e-12 * want.amax(),
             "Eq. (8): {got} vs {want}");
-        for c in [1e-300, 1e300 / 10.0] {
+        for c in [1e-300, 1e300 / 10.0, 0.5 * f64::MAX] {
             let scaled = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.iter().map(|v| v * c).collect()));
             let refs: Vec<&Rollout> = scaled.iter().collect();
             let again = lower_bound_eigenvalues(&cov, &theta, &refs).unwrap();
