@@ -48,12 +48,22 @@ pub fn solve_psd(a: &DMatrix<f64>, b: &DVector<f64>, what: &str) -> Result<DVect
     }
     let fa = to_faer(a);
     if let Ok(llt) = fa.llt(Side::Lower) {
+        // A singular A can pass Cholesky on rounding alone (a last pivot of
+        // ~1e-9 where it is exactly 0); its solve then adds an arbitrary
+        // component along the null space that the residual test below
+        // cannot see. Send such factors to the pseudo-inverse too. For
+        // cond(A) < 1e12 every squared pivot is at least lambda_min >
+        // 1e-12 lambda_max, so well-conditioned systems never take this turn.
+        let l = llt.L();
+        let pivots = (0..n).map(|i| l[(i, i)] * l[(i, i)]);
+        let (min, max) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| (lo.min(d), hi.max(d)));
+        let singular = n > 0 && min <= 1e-12 * max;
         let mut rhs = Mat::from_fn(n, 1, |i, _| b[i]);
         llt.solve_in_place(&mut rhs);
         let x = DVector::from_fn(n, |i, _| rhs[(i, 0)]);
         // A barely positive definite matrix passes Cholesky but gives a
         // wild solve; fall through to the pseudo-inverse then.
-        if x.iter().all(|v| v.is_finite()) && (a * &x - b).norm() <= 1e-8 * (b.norm() + f64::MIN_POSITIVE) {
+        if !singular && x.iter().all(|v| v.is_finite()) && (a * &x - b).norm() <= 1e-8 * (b.norm() + f64::MIN_POSITIVE) {
             return Ok(x);
         }
     }
