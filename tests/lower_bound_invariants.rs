@@ -122,13 +122,19 @@ fn basis(steps: usize, k: usize) -> impl Strategy<Value = DMatrix<f64>> {
 
 /// `steps > kernels`, so every G_j is (generically) invertible.
 fn case(kind: Kind) -> impl Strategy<Value = Case> {
+    case_with(kind, false)
+}
+
+/// `short`: 1 <= steps <= kernels, so sum_j G_j (full form) is singular.
+fn case_with(kind: Kind, short: bool) -> impl Strategy<Value = Case> {
     let corr = match kind {
         Kind::Diagonal => Just(false).boxed(),
         Kind::Either => any::<bool>().boxed(),
     };
-    (1..=2usize, 1..=5usize, 1..=6usize, corr).prop_flat_map(|(dims, k, j, corr)| {
+    (1..=2usize, 1..=5usize, 1..=6usize, corr).prop_flat_map(move |(dims, k, j, corr)| {
         let n = dims * k;
-        ((k + 1)..=(3 * k + 8)).prop_flat_map(move |steps| {
+        let steps = if short { 1..=k } else { (k + 1)..=(3 * k + 8) };
+        steps.prop_flat_map(move |steps| {
             let run = (
                 prop::collection::vec(-5.0..5.0f64, n),
                 prop::collection::vec(0.01..1.0f64, steps),
@@ -482,6 +488,42 @@ proptest! {
                 prop_assert!(moved <= best + 1e-11 * best.abs(),
                     "{form:?}: L(theta' {} delta) = {moved} > L(theta') = {best} (|delta| = {:e})",
                     if sign > 0.0 { "+" } else { "-" }, delta.norm());
+            }
+        }
+    }
+
+    /// With fewer samples than kernels sum_j G_j is singular: theta' still
+    /// maximizes L, and the step theta' - theta has no component along the
+    /// null space of sum_j G_j (computed here), where no rollout carries
+    /// information.
+    #[test]
+    fn singular_full_form_moves_only_where_informed(
+        case in case_with(Kind::Either, true),
+        deltas in prop::collection::vec(prop::collection::vec(-1.0..1.0f64, 10), 4),
+    ) {
+        let next = power_update(&case, WeightForm::Full);
+        prop_assert!(next.iter().all(|v| v.is_finite()));
+        let k = case.k;
+        let step = &next - &case.theta;
+        for d in 0..case.dims {
+            let lhs = case.runs.iter().fold(DMatrix::zeros(k, k), |acc, run| acc + gram_full(&case, run, d));
+            let eig = lhs.symmetric_eigen();
+            let max = eig.eigenvalues.amax();
+            let part = step.rows(d * k, k);
+            for (i, &ev) in eig.eigenvalues.iter().enumerate() {
+                if ev <= 1e-10 * max {
+                    let along = eig.eigenvectors.column(i).dot(&part);
+                    prop_assert!(along.abs() <= 1e-6 * scale(&case),
+                        "block {d}: step has {along:e} along a null direction of sum_j G_j (eigenvalue {ev:e} of {max:e}); step {part}");
+                }
+            }
+        }
+        let best = lower_bound(&case, &next, WeightForm::Full);
+        for dir in &deltas {
+            let delta = DVector::from_fn(next.len(), |i, _| dir[i % dir.len()] * 0.1 * scale(&case));
+            for sign in [1.0, -1.0] {
+                let moved = lower_bound(&case, &(&next + &delta * sign), WeightForm::Full);
+                prop_assert!(moved <= best + 1e-11 * best.abs(), "L(theta' + delta) = {moved} > {best}");
             }
         }
     }
@@ -921,4 +963,42 @@ fn blockdiag_close(dense: &DMatrix<f64>, block: &DMatrix<f64>, dims: usize, k: u
     });
     let err = (dense - &want).amax();
     err <= 1e-9 * block.amax().max(f64::MIN_POSITIVE) || (block.amax() < 1e-300 && err == 0.0)
+}
+
+/// The shrunk case that found the null-space bug: 2 kernels, 1 sample with
+/// phi = (1/2, 1/2), so G = w phi phi^T has rank 1. The rollouts inform
+/// only theta_1 + theta_2; the step must be the projection of eps onto
+/// (1, 1) / sqrt 2, not eps itself (nor anything along (1, -1)).
+#[test]
+fn rank_one_gram_moves_along_phi_only() {
+    let eps = DVector::from_vec(vec![0.0, -1.9284313150326076]);
+    let case = Case {
+        dims: 1,
+        k: 2,
+        steps: 1,
+        basis: DMatrix::from_row_slice(1, 2, &[0.5, 0.5]),
+        theta: DVector::zeros(2),
+        runs: vec![Run {
+            theta: eps.clone(),
+            rewards: vec![0.01],
+            sigma: Sigma {
+                psi: None,
+                lambda: DVector::from_vec(vec![0.1, 4.37369240096614]),
+            },
+        }],
+    };
+    let next = power_update(&case, WeightForm::Full);
+    let half = 0.5 * (eps[0] + eps[1]);
+    let want = DVector::from_vec(vec![half, half]);
+    assert!(
+        max_diff(&next, &want) <= 1e-12,
+        "{next} vs the projection {want}"
+    );
+    // The same through the solver directly: an exactly singular system.
+    let a = DMatrix::from_row_slice(2, 2, &[0.005, 0.005, 0.005, 0.005]);
+    let x = psearch::linalg::solve_psd(&a, &(&a * &eps), "a").unwrap();
+    assert!(
+        max_diff(&x, &want) <= 1e-12,
+        "solve_psd: {x} vs the minimum-norm {want}"
+    );
 }
