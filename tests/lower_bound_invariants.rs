@@ -404,12 +404,14 @@ proptest! {
             let got = update(&case, &mut power, &refs);
             prop_assert!(max_diff(&got, &reference) <= tol, "c = {c:e}: {got} vs {reference}");
         }
-        for shift in [-5000.0, log_shift] {
+        // Log-rewards far below (returns underflow to 0) and far above
+        // (returns overflow to inf) double range.
+        for shift in [-5000.0, log_shift, 5000.0] {
             let logs = rollouts_with(&case, &power, |run| Rewards::Log(run.rewards.iter().map(|r| r.ln() + shift).collect()));
-            prop_assert!(logs.iter().all(|r| r.ret() == 0.0), "these returns underflow as doubles");
+            prop_assert!(logs.iter().all(|r| r.ret() == if shift < 0.0 { 0.0 } else { f64::INFINITY }), "outside double range");
             let refs: Vec<&Rollout> = logs.iter().collect();
             let got = update(&case, &mut power, &refs);
-            prop_assert!(max_diff(&got, &reference) <= tol, "log r - {}: {got} vs {reference}", -shift);
+            prop_assert!(max_diff(&got, &reference) <= tol, "log r + {shift}: {got} vs {reference}");
         }
         // A permutation of the reused rollouts (Fisher-Yates from the seed).
         let mut order: Vec<usize> = (0..base.len()).collect();
@@ -782,6 +784,7 @@ proptest! {
         eigen in any::<bool>(),
         clamp in (0.01..1.0f64, 1.0..1000.0f64),
         variance in 1.0..5000.0f64,
+        per_parameter in prop::option::of(prop::collection::vec(1.0..5000.0f64, 20)),
         steps in prop::collection::vec(adapt_runs(20), 1..12),
     ) {
         let policy = ijspeert(dims, k);
@@ -789,7 +792,8 @@ proptest! {
         let mut explorer: Box<dyn Explorer> = if eigen {
             EigenLambda { beta_0: variance, clamp }.build(&policy, &BuildContext::default()).unwrap()
         } else {
-            DiagonalAdaptive { variance, variances: None, clamp }.build(&policy, &BuildContext::default()).unwrap()
+            let variances = per_parameter.map(|v| v[..dims * k].to_vec());
+            DiagonalAdaptive { variance, variances, clamp }.build(&policy, &BuildContext::default()).unwrap()
         };
         let initial = explorer.covariance().clone();
         check_eigen_form(&initial)?;
@@ -1001,4 +1005,38 @@ fn rank_one_gram_moves_along_phi_only() {
         max_diff(&x, &want) <= 1e-12,
         "solve_psd: {x} vs the minimum-norm {want}"
     );
+}
+
+/// The shrunk case that found the overflow bug: three finite rewards whose
+/// linear sum overflows. Q_t stays finite in log space and neither Eq. (4)
+/// nor Eq. (8) notices the scale.
+#[test]
+fn overflowing_reward_sums_keep_their_weight() {
+    let rewards = [0.7265829208056922, 0.5575652364899376, 0.8717467428430925];
+    let c = 0.5 * f64::MAX;
+    let scaled: Vec<f64> = rewards.iter().map(|r| r * c).collect();
+    assert!(scaled.iter().all(|r| r.is_finite()) && scaled.iter().sum::<f64>().is_infinite());
+    let log_q = Rewards::Linear(scaled.clone()).log_q(0).unwrap();
+    for (t, l) in log_q.iter().enumerate() {
+        let want = rewards[t..].iter().sum::<f64>().ln() + c.ln();
+        assert!(
+            (l - want).abs() <= 1e-12 * want,
+            "log Q_{t} = {l}, want {want}"
+        );
+    }
+    let cov = Covariance::diagonal(1, 1, DVector::from_element(1, 0.1)).unwrap();
+    let theta = DVector::zeros(1);
+    let runs = vec![
+        (DVector::from_element(1, 2.0), rewards.to_vec()),
+        (DVector::from_element(1, -1.0), vec![0.2; 3]),
+    ];
+    let plain = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.to_vec()));
+    let huge = plain_rollouts(&cov, &runs, |r| {
+        Rewards::Linear(r.iter().map(|v| v * c).collect())
+    });
+    let [a, b] = [&plain, &huge].map(|rs| {
+        let refs: Vec<&Rollout> = rs.iter().collect();
+        lower_bound_eigenvalues(&cov, &theta, &refs).expect("rewarded rollouts")
+    });
+    assert!(max_diff(&a, &b) <= 1e-12 * a.amax(), "Eq. (6): {a} vs {b}");
 }
