@@ -156,3 +156,91 @@ fn one_seed_one_curve() {
     assert_ne!(run_once(11), run_once(12));
     let _ = DVector::<f64>::zeros(1);
 }
+
+// The README's "add your own component" explorer, verbatim in substance.
+mod shrinking {
+    use psearch::{
+        AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, PolicyRepresentation,
+        Result, error::check, nalgebra::DVector,
+    };
+    use serde::{Deserialize, Serialize};
+
+    #[derive(Debug, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Shrinking {
+        variance: f64,
+        factor: f64,
+    }
+
+    #[typetag::serde(name = "shrinking")]
+    impl ExplorerConfig for Shrinking {
+        fn build(
+            &self,
+            policy: &dyn PolicyRepresentation,
+            _: &BuildContext,
+        ) -> Result<Box<dyn Explorer>> {
+            check::positive("variance", self.variance)?;
+            let v = DVector::from_element(policy.n_params(), self.variance);
+            let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
+            Ok(Box::new(ShrinkingExplorer {
+                cov,
+                factor: self.factor,
+            }))
+        }
+    }
+
+    struct ShrinkingExplorer {
+        cov: Covariance,
+        factor: f64,
+    }
+
+    impl Explorer for ShrinkingExplorer {
+        fn covariance(&self) -> &Covariance {
+            &self.cov
+        }
+        fn adapt(&mut self, _: &AdaptContext<'_>) -> Result<()> {
+            self.cov = self.cov.with_lambda(self.cov.lambda() * self.factor)?;
+            Ok(())
+        }
+        fn restore(&mut self, state: serde_json::Value) -> Result<()> {
+            self.cov =
+                serde_json::from_value(state).map_err(|e| psearch::Error::Config(e.to_string()))?;
+            Ok(())
+        }
+    }
+}
+
+#[test]
+fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/uncorrelated-constant.toml");
+    let overrides = [
+        "rollouts=60".to_string(),
+        "explorer.type=\"shrinking\"".to_string(),
+        "explorer.factor=0.9".to_string(),
+    ];
+    let l = Experiment::load(&path, &overrides).unwrap();
+    let mut learner = l.experiment.build(&l.context).unwrap();
+    learner.run(|_| {}).unwrap();
+    // One adaptation after each of rollouts 0..58; none after the final evaluation.
+    let lambda = learner.explorer().covariance().lambda()[0];
+    assert!(
+        (lambda - 4000.0 * 0.9f64.powi(59)).abs() < 1e-6 * lambda,
+        "{lambda}"
+    );
+    let e = Experiment::load(
+        &path,
+        &[
+            "explorer.type=\"shrinking\"".to_string(),
+            "explorer.factor=0.9".to_string(),
+            "explorer.variance=-1".to_string(),
+        ],
+    )
+    .unwrap()
+    .experiment
+    .build(&l.context)
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.starts_with("explorer.variance"), "{e}");
+}
