@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Convergence;
 use crate::traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
-use crate::{Error, Result, Rollout, Trajectory, rollout_rng};
+use crate::{Error, Outcome, Result, Rollout, Trajectory, rollout_rng};
 
 /// The loop's own settings (validated once, in [`LoopSettings::validated`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -75,6 +75,15 @@ impl LoopState {
             .map(|&i| &self.rollouts[i])
             .collect()
     }
+}
+
+/// The next rollout to execute.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Proposal {
+    pub index: usize,
+    /// theta_k + eps (or theta_k for an evaluation of the mean).
+    pub theta: DVector<f64>,
+    pub explored: bool,
 }
 
 /// A run's result, for curves and summaries.
@@ -202,21 +211,61 @@ impl Learner {
     /// Executes one rollout and, unless the run then ends, one update.
     /// On error the state is as before the call: nothing already done is lost.
     pub fn step(&mut self) -> Result<&Rollout> {
+        let proposal = self.propose()?;
+        self.policy.rollout_into(&proposal.theta, &mut self.trajectory)?;
+        let outcome = self.task.execute(&self.trajectory, proposal.index)?;
+        self.commit(proposal, outcome)
+    }
+
+    /// The next rollout to execute: a pure function of the state and the
+    /// seed, so a replayed journal proposes exactly what the run executed.
+    pub fn propose(&mut self) -> Result<Proposal> {
         if self.is_done() {
             return Err(Error::Config("the run has already ended".into()));
         }
         let k = self.state.rollouts.len();
         let last = k + 1 == self.settings.rollouts;
-        let explore =
+        let explored =
             !((k == 0 && self.settings.evaluate_initial) || (last && self.settings.evaluate_final));
         let mut theta = self.state.theta.clone();
-        if explore {
+        if explored {
             let mut rng = rollout_rng(self.settings.seed, k);
             self.explorer.sample(&mut rng, &mut self.eps);
             theta += &self.eps;
         }
-        self.policy.rollout_into(&theta, &mut self.trajectory)?;
-        let outcome = self.task.execute(&self.trajectory, k)?;
+        Ok(Proposal { index: k, theta, explored })
+    }
+
+    /// The desired trajectory of `theta` (for executing a proposal outside
+    /// the loop).
+    pub fn trajectory(&mut self, theta: &DVector<f64>) -> Result<&Trajectory> {
+        self.policy.rollout_into(theta, &mut self.trajectory)?;
+        Ok(&self.trajectory)
+    }
+
+    /// Records the outcome of an executed proposal and updates. Refuses a
+    /// proposal that is not the next one this state would make (a wrong,
+    /// repeated or out-of-order rollout).
+    pub fn tell(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
+        let expected = self.propose()?;
+        if proposal.index != expected.index {
+            return Err(Error::Config(format!(
+                "the next rollout is {}, not {}",
+                expected.index, proposal.index
+            )));
+        }
+        if proposal != expected {
+            return Err(Error::Config(format!(
+                "rollout {}: its parameters are not the ones this run proposed (another config, seed or version?)",
+                proposal.index
+            )));
+        }
+        self.commit(proposal, outcome)
+    }
+
+    fn commit(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
+        let Proposal { index: k, theta, explored: explore } = proposal;
+        let last = k + 1 == self.settings.rollouts;
         let mut rollout = Rollout::new(
             k,
             theta,

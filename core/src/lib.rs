@@ -18,7 +18,7 @@ pub use config::{
     BuildContext, Experiment, ExplorerConfig, PolicyConfig, TaskConfig, UpdaterConfig,
 };
 pub use covariance::Covariance;
-pub use episodic::{Learner, LoopSettings, RunRecord, StopReason};
+pub use episodic::{Learner, LoopSettings, LoopState, Proposal, RunRecord, StopReason};
 pub use error::{Error, Result};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
 pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};

@@ -150,6 +150,9 @@ pub struct Rollout {
     pub theta: DVector<f64>,
     /// Whether exploration noise was added (false for evaluations of the mean).
     pub explored: bool,
+    /// The rewards as the task reported them (kept for replay and for
+    /// updaters that need per-step rewards).
+    pub rewards: Rewards,
     /// log Q_t, t = 0..T-1 (Q_t = sum of rewards from t to the end).
     pub log_q: Vec<f64>,
     /// log sum_t Q_t: the weight of this rollout in Eq. (6) and Eq. (8).
@@ -187,6 +190,7 @@ impl Rollout {
             index,
             theta,
             explored,
+            rewards: outcome.rewards,
             log_q,
             log_sum_q,
             success: outcome.success,

@@ -100,6 +100,15 @@ pub trait Task: Send {
     /// Executes one trajectory; `rollout` is its index (for messages and for
     /// tasks that log). Rewards: one per trajectory sample.
     fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome>;
+    /// Scores a raw measurement this task recorded in an Outcome (or one made
+    /// outside psearch, for `psearch tell` and `psearch rescore`), without
+    /// executing anything. Tasks whose rewards come from a measurement
+    /// implement it; the default says it cannot.
+    fn score(&self, _measurement: &serde_json::Value, _steps: usize) -> Result<Outcome> {
+        Err(crate::Error::Task(
+            "this task cannot score a raw measurement; give per-step rewards instead".into(),
+        ))
+    }
     /// An independent copy for parallel rollouts; `None` for a task that
     /// cannot be duplicated (a real robot).
     fn try_clone(&self) -> Option<Box<dyn Task>> {
