@@ -1,0 +1,8 @@
+//! psearch-adapters: tasks that run on real robots, and the virtual robots
+//! that stand in for them in tests.
+//!
+//! - [`iiwa`]: the KUKA LBR iiwa 7 R800 over the KUKA Sunrise Toolbox (KST)
+//!   TCP protocol (`[task] type = "iiwa"`), and [`iiwa::sim`], a virtual iiwa
+//!   that speaks the same protocol on loopback.
+
+pub mod iiwa;
