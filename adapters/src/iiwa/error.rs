@@ -35,6 +35,14 @@ pub enum IiwaError {
         reply: String,
         reason: String,
     },
+    /// The robot's acknowledgements fell behind the servo schedule.
+    #[error("{peer}: servo sample {sample} is {:.1} ms behind schedule (at most {:.1} ms allowed)", late.as_secs_f64() * 1e3, allowed.as_secs_f64() * 1e3)]
+    Late {
+        peer: String,
+        sample: usize,
+        late: Duration,
+        allowed: Duration,
+    },
     /// A command was stopped before it reached the wire because it is unsafe.
     #[error("unsafe command not sent: {0}")]
     Unsafe(String),

@@ -108,7 +108,7 @@ impl Chain {
     pub fn tool(&self, q: &Joints) -> Isometry3<f64> {
         let f = self.flange(q);
         Isometry3::from_parts(
-            Translation3::from(f * nalgebra::Point3::from(self.tool_offset)).into(),
+            Translation3::from(f * nalgebra::Point3::from(self.tool_offset)),
             f.rotation,
         )
     }

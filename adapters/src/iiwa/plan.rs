@@ -1,0 +1,555 @@
+//! From the policy's end-effector path in the x-z plane to joint targets at
+//! the servo rate, and the safety gate every plan passes before anything
+//! moves.
+//!
+//! The trajectory's sample t (time (t+1) dt) gives the tool point
+//! `origin + (x, 0, z)` in the robot's base frame. The path is resampled at
+//! the servo period with cubic Hermite interpolation (positions and
+//! velocities of the trajectory), each sample is solved by IK warm-started
+//! from the previous one with the redundancy pulled to the nominal posture,
+//! and a braking tail brings every joint to rest after the last sample.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use psearch_core::Trajectory;
+use serde::Serialize;
+
+use super::kinematics::{Chain, DOF, IkSettings, Joints, position_limits, velocity_limits};
+
+/// The fixed geometry of the mapping from policy space to the arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Geometry {
+    pub chain: Chain,
+    /// The base-frame point that the trajectory's (0, 0) maps to (m).
+    pub origin: Vector3<f64>,
+    /// The constant tool orientation.
+    pub orientation: UnitQuaternion<f64>,
+    /// The redundancy resolution: IK pulls towards this posture.
+    pub nominal: Joints,
+    pub ik: IkSettings,
+}
+
+impl Geometry {
+    /// The tool target for trajectory coordinates (x, z) in m.
+    pub fn target(&self, x: f64, z: f64) -> Isometry3<f64> {
+        let p = self.origin + Vector3::new(x, 0.0, z);
+        Isometry3::from_parts(Translation3::from(p), self.orientation)
+    }
+}
+
+/// The limits the gate enforces (validated from `[task.safety]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyLimits {
+    /// Joint positions stay this far inside the limits (rad).
+    pub position_margin: f64,
+    /// Share of the velocity limits allowed.
+    pub velocity_fraction: f64,
+    /// Joint acceleration limit (rad/s^2; KUKA publishes none).
+    pub acceleration_limit: f64,
+    /// Share of the acceleration limit allowed.
+    pub acceleration_fraction: f64,
+    /// Largest IK position error accepted (m).
+    pub ik_position_tolerance: f64,
+    /// Largest IK orientation error accepted (rad).
+    pub ik_orientation_tolerance: f64,
+    /// Box (base frame, m) that the elbow, flange and tool must stay in.
+    pub workspace_min: Vector3<f64>,
+    pub workspace_max: Vector3<f64>,
+}
+
+impl SafetyLimits {
+    pub fn max_velocity(&self) -> Joints {
+        velocity_limits() * self.velocity_fraction
+    }
+
+    pub fn max_acceleration(&self) -> f64 {
+        self.acceleration_limit * self.acceleration_fraction
+    }
+
+    /// Braking after the last sample uses half the allowed acceleration.
+    pub fn braking_acceleration(&self) -> f64 {
+        0.5 * self.max_acceleration()
+    }
+
+    pub fn upper(&self) -> Joints {
+        position_limits().map(|l| l - self.position_margin)
+    }
+}
+
+/// Why a trajectory was refused. A refusal is a failed rollout, never a motion.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Refusal {
+    /// "trajectory", "ik", "ik-jump", "position", "velocity",
+    /// "acceleration", "workspace", "start".
+    pub kind: &'static str,
+    /// The servo sample concerned, if any.
+    pub sample: Option<usize>,
+    pub reason: String,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.sample {
+            Some(s) => write!(
+                f,
+                "refused ({}) at servo sample {s}: {}",
+                self.kind, self.reason
+            ),
+            None => write!(f, "refused ({}): {}", self.kind, self.reason),
+        }
+    }
+}
+
+fn refuse(kind: &'static str, sample: Option<usize>, reason: String) -> Refusal {
+    Refusal {
+        kind,
+        sample,
+        reason,
+    }
+}
+
+/// Joint targets at the servo rate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointPlan {
+    /// Servo period (s).
+    pub period: f64,
+    /// Trajectory time of servo sample 0 (the trajectory's first sample, dt).
+    pub start_time: f64,
+    /// Servo targets: the motion, then the braking tail.
+    pub joints: Vec<Joints>,
+    /// How many of `joints` follow the trajectory (the rest brake).
+    pub motion_samples: usize,
+    /// The tool targets of the motion samples (base frame, m).
+    pub tool_targets: Vec<Vector3<f64>>,
+    pub max_ik_position_error: f64,
+    pub max_ik_orientation_error: f64,
+    /// Wall time spent in IK.
+    pub ik_time: Duration,
+}
+
+/// Cubic Hermite resampling of the x-z path at `period`, from the first
+/// trajectory sample to the last.
+pub fn resample(traj: &Trajectory, period: f64) -> Vec<(f64, f64)> {
+    let n = traj.steps();
+    let dt = traj.dt;
+    if n == 0 {
+        return Vec::new();
+    }
+    let span = (n - 1) as f64 * dt;
+    let count = (span / period + 1e-9).floor() as usize + 1;
+    let p = &traj.positions;
+    let v = &traj.velocities;
+    (0..count)
+        .map(|k| {
+            let t = k as f64 * period; // time since the first sample
+            let i = ((t / dt).floor() as usize).min(n.saturating_sub(2));
+            if n == 1 {
+                return (p[(0, 0)], p[(0, 1)]);
+            }
+            let s = ((t - i as f64 * dt) / dt).clamp(0.0, 1.0);
+            let (h00, h10, h01, h11) = (
+                2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+                s.powi(3) - 2.0 * s * s + s,
+                -2.0 * s.powi(3) + 3.0 * s * s,
+                s.powi(3) - s * s,
+            );
+            let f = |d: usize| {
+                h00 * p[(i, d)]
+                    + h10 * dt * v[(i, d)]
+                    + h01 * p[(i + 1, d)]
+                    + h11 * dt * v[(i + 1, d)]
+            };
+            (f(0), f(1))
+        })
+        .collect()
+}
+
+/// Plans the joint motion for `traj` (2 dims: x, z in m).
+pub fn plan(
+    traj: &Trajectory,
+    geometry: &Geometry,
+    limits: &SafetyLimits,
+    period: f64,
+) -> Result<JointPlan, Refusal> {
+    if traj.dims() != 2 {
+        return Err(refuse(
+            "trajectory",
+            None,
+            format!("needs 2 dimensions (x, z), got {}", traj.dims()),
+        ));
+    }
+    if traj.steps() < 2 {
+        return Err(refuse(
+            "trajectory",
+            None,
+            format!("needs at least 2 samples, got {}", traj.steps()),
+        ));
+    }
+    for (name, m) in [
+        ("position", &traj.positions),
+        ("velocity", &traj.velocities),
+    ] {
+        if let Some((k, v)) = m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(refuse(
+                "trajectory",
+                None,
+                format!(
+                    "{name} entry {} of sample {} is {v}",
+                    k / traj.steps(),
+                    k % traj.steps()
+                ),
+            ));
+        }
+    }
+    let path = resample(traj, period);
+    let started = Instant::now();
+    let mut joints = Vec::with_capacity(path.len() + 64);
+    let mut tool_targets = Vec::with_capacity(path.len());
+    let mut q = geometry.nominal;
+    let (mut max_pe, mut max_oe) = (0.0f64, 0.0f64);
+    let jump_bound = velocity_limits() * period;
+    for (k, &(x, z)) in path.iter().enumerate() {
+        let target = geometry.target(x, z);
+        let sol = geometry
+            .chain
+            .solve(&target, &q, &geometry.nominal, &geometry.ik);
+        max_pe = max_pe.max(sol.position_error);
+        max_oe = max_oe.max(sol.orientation_error);
+        if !(sol.position_error <= limits.ik_position_tolerance
+            && sol.orientation_error <= limits.ik_orientation_tolerance)
+        {
+            return Err(refuse(
+                "ik",
+                Some(k),
+                format!(
+                    "no IK solution for the tool at ({:.4}, {:.4}, {:.4}) m: error {:.3} mm / {:.4} deg \
+                     (tolerance {:.3} mm / {:.4} deg); out of reach?",
+                    target.translation.x,
+                    target.translation.y,
+                    target.translation.z,
+                    sol.position_error * 1e3,
+                    sol.orientation_error.to_degrees(),
+                    limits.ik_position_tolerance * 1e3,
+                    limits.ik_orientation_tolerance.to_degrees()
+                ),
+            ));
+        }
+        if k > 0 {
+            for j in 0..DOF {
+                let step = (sol.q[j] - q[j]).abs();
+                if step > jump_bound[j] {
+                    return Err(refuse(
+                        "ik-jump",
+                        Some(k),
+                        format!(
+                            "A{} jumps {:.4} rad between IK solutions (more than its full speed allows in one \
+                             period, {:.4} rad): singular or switching branch",
+                            j + 1,
+                            step,
+                            jump_bound[j]
+                        ),
+                    ));
+                }
+            }
+        }
+        q = sol.q;
+        joints.push(q);
+        tool_targets.push(target.translation.vector);
+    }
+    let ik_time = started.elapsed();
+    let motion_samples = joints.len();
+    append_braking(&mut joints, period, limits.braking_acceleration());
+    Ok(JointPlan {
+        period,
+        start_time: traj.dt,
+        joints,
+        motion_samples,
+        tool_targets,
+        max_ik_position_error: max_pe,
+        max_ik_orientation_error: max_oe,
+        ik_time,
+    })
+}
+
+/// Continues from the last velocity to rest at constant deceleration `brake`
+/// (rad/s^2), all joints together.
+fn append_braking(joints: &mut Vec<Joints>, period: f64, brake: f64) {
+    let n = joints.len();
+    if n < 2 {
+        return;
+    }
+    let v = (joints[n - 1] - joints[n - 2]) / period;
+    let vmax = v.amax();
+    if vmax == 0.0 {
+        return;
+    }
+    let steps = (vmax / (brake * period)).ceil().max(1.0) as usize;
+    let mut q = joints[n - 1];
+    for i in 1..steps {
+        let vi = v * (1.0 - i as f64 / steps as f64);
+        q += vi * period;
+        joints.push(q);
+    }
+}
+
+/// What the gate measured on an accepted plan (shown to the operator).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanReport {
+    pub servo_samples: usize,
+    pub motion_s: f64,
+    pub braking_s: f64,
+    pub period_s: f64,
+    pub joint_min_deg: [f64; DOF],
+    pub joint_max_deg: [f64; DOF],
+    pub peak_velocity_deg_s: [f64; DOF],
+    /// Peak velocity over the velocity limit.
+    pub peak_velocity_share: [f64; DOF],
+    pub peak_acceleration_rad_s2: [f64; DOF],
+    pub tool_min_m: [f64; 3],
+    pub tool_max_m: [f64; 3],
+    pub max_ik_error_mm: f64,
+    pub ik_ms: f64,
+}
+
+fn in_box(p: &Vector3<f64>, lo: &Vector3<f64>, hi: &Vector3<f64>) -> bool {
+    (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i])
+}
+
+fn fmt_p(p: &Vector3<f64>) -> String {
+    format!("({:.3}, {:.3}, {:.3}) m", p.x, p.y, p.z)
+}
+
+/// Checks that `q` keeps elbow, flange and tool in the box.
+pub fn check_workspace(chain: &Chain, q: &Joints, limits: &SafetyLimits) -> Result<(), String> {
+    let pts = chain.points(q);
+    for (name, p) in [
+        ("elbow", pts.elbow),
+        ("flange", pts.flange.translation.vector),
+        ("tool", pts.tool.translation.vector),
+    ] {
+        if !in_box(&p, &limits.workspace_min, &limits.workspace_max) {
+            return Err(format!(
+                "the {name} would be at {} outside the workspace box {} .. {}",
+                fmt_p(&p),
+                fmt_p(&limits.workspace_min),
+                fmt_p(&limits.workspace_max)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The safety gate: joint limits with the margin, velocity and acceleration
+/// under their shares of the limits (the arm at rest before the first and
+/// after the last sample), the workspace box.
+pub fn check(
+    plan: &JointPlan,
+    chain: &Chain,
+    limits: &SafetyLimits,
+) -> Result<PlanReport, Refusal> {
+    let p = plan.period;
+    let upper = limits.upper();
+    let vlim = velocity_limits();
+    let vmax = limits.max_velocity();
+    let amax = limits.max_acceleration();
+    let n = plan.joints.len();
+    let mut lo = [f64::INFINITY; DOF];
+    let mut hi = [f64::NEG_INFINITY; DOF];
+    let mut peak_v = [0.0f64; DOF];
+    let mut peak_a = [0.0f64; DOF];
+    let mut prev_v = Joints::zeros();
+    for k in 0..=n {
+        if k < n {
+            let q = &plan.joints[k];
+            for j in 0..DOF {
+                if !q[j].is_finite() || q[j].abs() > upper[j] {
+                    return Err(refuse(
+                        "position",
+                        Some(k),
+                        format!(
+                            "A{} at {:.2} deg is beyond {:.2} deg (the limit less the margin)",
+                            j + 1,
+                            q[j].to_degrees(),
+                            upper[j].to_degrees()
+                        ),
+                    ));
+                }
+                lo[j] = lo[j].min(q[j]);
+                hi[j] = hi[j].max(q[j]);
+            }
+            // The braking tail is joint-space; check the box on every sample.
+            check_workspace(chain, q, limits).map_err(|r| refuse("workspace", Some(k), r))?;
+        }
+        // Velocity from sample k to k+1 (zero after the last: at rest).
+        let v = if k + 1 < n {
+            (plan.joints[k + 1] - plan.joints[k]) / p
+        } else {
+            Joints::zeros()
+        };
+        let a = (v - prev_v) / p;
+        for j in 0..DOF {
+            if v[j].abs() > vmax[j] + 1e-12 {
+                return Err(refuse(
+                    "velocity",
+                    Some(k),
+                    format!(
+                        "A{} at {:.1} deg/s is {:.0}% of its limit (allowed: {:.0}%)",
+                        j + 1,
+                        v[j].abs().to_degrees(),
+                        100.0 * v[j].abs() / vlim[j],
+                        100.0 * limits.velocity_fraction
+                    ),
+                ));
+            }
+            if a[j].abs() > amax + 1e-9 {
+                return Err(refuse(
+                    "acceleration",
+                    Some(k),
+                    format!(
+                        "A{} accelerates at {:.2} rad/s^2 (allowed: {:.2} rad/s^2){}",
+                        j + 1,
+                        a[j].abs(),
+                        amax,
+                        if k == 0 {
+                            ": the trajectory does not start at rest"
+                        } else {
+                            ""
+                        }
+                    ),
+                ));
+            }
+            peak_v[j] = peak_v[j].max(v[j].abs());
+            peak_a[j] = peak_a[j].max(a[j].abs());
+        }
+        prev_v = v;
+    }
+    let mut tmin = [f64::INFINITY; 3];
+    let mut tmax = [f64::NEG_INFINITY; 3];
+    for t in &plan.tool_targets {
+        for i in 0..3 {
+            tmin[i] = tmin[i].min(t[i]);
+            tmax[i] = tmax[i].max(t[i]);
+        }
+    }
+    Ok(PlanReport {
+        servo_samples: n,
+        motion_s: (plan.motion_samples.saturating_sub(1)) as f64 * p,
+        braking_s: (n - plan.motion_samples) as f64 * p,
+        period_s: p,
+        joint_min_deg: lo.map(f64::to_degrees),
+        joint_max_deg: hi.map(f64::to_degrees),
+        peak_velocity_deg_s: peak_v.map(f64::to_degrees),
+        peak_velocity_share: std::array::from_fn(|j| peak_v[j] / vlim[j]),
+        peak_acceleration_rad_s2: peak_a,
+        tool_min_m: tmin,
+        tool_max_m: tmax,
+        max_ik_error_mm: plan.max_ik_position_error * 1e3,
+        ik_ms: plan.ik_time.as_secs_f64() * 1e3,
+    })
+}
+
+/// A checked point-to-point move to the start.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PtpPlan {
+    pub largest_move_deg: f64,
+    pub relative_velocity: f64,
+    /// Expected duration (s): 1.5x the cruise time of the slowest joint.
+    pub expected_s: f64,
+}
+
+/// Checks a joint-space PTP from `from` to `to`: the end inside the limits,
+/// elbow, flange and tool inside the box along the (joint-linear) way.
+pub fn check_ptp(
+    chain: &Chain,
+    from: &Joints,
+    to: &Joints,
+    limits: &SafetyLimits,
+    relative_velocity: f64,
+) -> Result<PtpPlan, Refusal> {
+    let upper = limits.upper();
+    for j in 0..DOF {
+        if to[j].abs() > upper[j] {
+            return Err(refuse(
+                "start",
+                None,
+                format!("PTP target A{} beyond the limit less the margin", j + 1),
+            ));
+        }
+    }
+    const STEPS: usize = 50;
+    for k in 1..=STEPS {
+        let q = from + (to - from) * (k as f64 / STEPS as f64);
+        check_workspace(chain, &q, limits).map_err(|r| {
+            refuse(
+                "start",
+                None,
+                format!(
+                    "the PTP move to the start leaves the workspace {:.0}% of the way: {r}",
+                    100.0 * k as f64 / STEPS as f64
+                ),
+            )
+        })?;
+    }
+    let vlim = velocity_limits();
+    let cruise = (0..DOF)
+        .map(|j| (to[j] - from[j]).abs() / (relative_velocity * vlim[j]))
+        .fold(0.0, f64::max);
+    Ok(PtpPlan {
+        largest_move_deg: (to - from).amax().to_degrees(),
+        relative_velocity,
+        expected_s: 1.5 * cruise + 0.05,
+    })
+}
+
+impl PlanReport {
+    /// The summary the operator confirms.
+    pub fn summary(&self, ptp: Option<&PtpPlan>) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "  motion {:.2} s + braking {:.2} s, {} servo samples at {:.1} ms; IK error <= {:.4} mm (IK took {:.1} ms)",
+            self.motion_s,
+            self.braking_s,
+            self.servo_samples,
+            self.period_s * 1e3,
+            self.max_ik_error_mm,
+            self.ik_ms
+        );
+        match ptp {
+            Some(p) => {
+                let _ = writeln!(
+                    s,
+                    "  first a PTP move to the start: largest joint move {:.1} deg at relative speed {:.2}, ~{:.1} s",
+                    p.largest_move_deg, p.relative_velocity, p.expected_s
+                );
+            }
+            None => {
+                let _ = writeln!(s, "  the arm is already at the start");
+            }
+        }
+        let _ = writeln!(
+            s,
+            "  tool x {:.3} .. {:.3} m, z {:.3} .. {:.3} m",
+            self.tool_min_m[0], self.tool_max_m[0], self.tool_min_m[2], self.tool_max_m[2]
+        );
+        let _ = writeln!(
+            s,
+            "  axis   range (deg)          peak velocity          peak acc."
+        );
+        for j in 0..DOF {
+            let _ = writeln!(
+                s,
+                "  A{}   {:>8.2} .. {:>8.2}   {:>6.1} deg/s ({:>3.0}%)   {:>5.2} rad/s^2",
+                j + 1,
+                self.joint_min_deg[j],
+                self.joint_max_deg[j],
+                self.peak_velocity_deg_s[j],
+                100.0 * self.peak_velocity_share[j],
+                self.peak_acceleration_rad_s2[j]
+            );
+        }
+        s
+    }
+}
