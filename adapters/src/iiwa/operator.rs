@@ -16,6 +16,27 @@ pub trait Operator: Send {
     fn enter_measurement(&mut self, episode: u64) -> Option<Measurement>;
 }
 
+/// A shared operator (a test keeps a handle to see what it was shown).
+impl<O: Operator> Operator for std::sync::Arc<std::sync::Mutex<O>> {
+    fn inform(&mut self, message: &str) {
+        self.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .inform(message)
+    }
+
+    fn confirm(&mut self, question: &str) -> bool {
+        self.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .confirm(question)
+    }
+
+    fn enter_measurement(&mut self, episode: u64) -> Option<Measurement> {
+        self.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .enter_measurement(episode)
+    }
+}
+
 /// Parses what an operator types for a measurement: `d [t_c] [caught|missed]`
 /// with d in mm (signed along x) and t_c in s.
 pub fn parse_manual(episode: u64, text: &str) -> Result<Measurement, String> {

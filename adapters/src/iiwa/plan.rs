@@ -4,8 +4,9 @@
 //!
 //! The trajectory's sample t (time (t+1) dt) gives the tool point
 //! `origin + (x, 0, z)` in the robot's base frame. The path is resampled at
-//! the servo period with cubic Hermite interpolation (positions and
-//! velocities of the trajectory), each sample is solved by IK warm-started
+//! the servo period from the movement's start at rest (time 0) with cubic
+//! Hermite interpolation (positions and velocities of the trajectory), so
+//! servo time equals trajectory time; each sample is solved by IK warm-started
 //! from the previous one with the redundancy pulled to the nominal posture,
 //! and a braking tail brings every joint to rest after the last sample.
 
@@ -114,7 +115,7 @@ fn refuse(kind: &'static str, sample: Option<usize>, reason: String) -> Refusal 
 pub struct JointPlan {
     /// Servo period (s).
     pub period: f64,
-    /// Trajectory time of servo sample 0 (the trajectory's first sample, dt).
+    /// Trajectory time of servo sample 0 (0: the movement's rest start).
     pub start_time: f64,
     /// Servo targets: the motion, then the braking tail.
     pub joints: Vec<Joints>,
@@ -128,25 +129,37 @@ pub struct JointPlan {
     pub ik_time: Duration,
 }
 
-/// Cubic Hermite resampling of the x-z path at `period`, from the first
-/// trajectory sample to the last.
+/// Cubic Hermite resampling of the x-z path at `period`, from the start of
+/// the movement (time 0) to the last sample (time steps * dt).
+///
+/// The trajectory's first sample is at time dt; the movement starts at rest
+/// at time 0 at `y(dt) - v(dt) dt / 2` (exact when the acceleration is
+/// constant over the first step, as it is for a DMP leaving rest). Starting
+/// there, rather than at y(dt) with velocity v(dt), keeps the servo stream
+/// free of a velocity step.
 pub fn resample(traj: &Trajectory, period: f64) -> Vec<(f64, f64)> {
     let n = traj.steps();
     let dt = traj.dt;
     if n == 0 {
         return Vec::new();
     }
-    let span = (n - 1) as f64 * dt;
-    let count = (span / period + 1e-9).floor() as usize + 1;
     let p = &traj.positions;
     let v = &traj.velocities;
+    // Knot i is at time i * dt: knot 0 the rest start, knot i >= 1 sample i - 1.
+    let pos = |i: usize, d: usize| {
+        if i == 0 {
+            p[(0, d)] - 0.5 * dt * v[(0, d)]
+        } else {
+            p[(i - 1, d)]
+        }
+    };
+    let vel = |i: usize, d: usize| if i == 0 { 0.0 } else { v[(i - 1, d)] };
+    let span = n as f64 * dt;
+    let count = (span / period + 1e-9).floor() as usize + 1;
     (0..count)
         .map(|k| {
-            let t = k as f64 * period; // time since the first sample
-            let i = ((t / dt).floor() as usize).min(n.saturating_sub(2));
-            if n == 1 {
-                return (p[(0, 0)], p[(0, 1)]);
-            }
+            let t = k as f64 * period;
+            let i = ((t / dt).floor() as usize).min(n - 1);
             let s = ((t - i as f64 * dt) / dt).clamp(0.0, 1.0);
             let (h00, h10, h01, h11) = (
                 2.0 * s.powi(3) - 3.0 * s * s + 1.0,
@@ -155,10 +168,10 @@ pub fn resample(traj: &Trajectory, period: f64) -> Vec<(f64, f64)> {
                 s.powi(3) - s * s,
             );
             let f = |d: usize| {
-                h00 * p[(i, d)]
-                    + h10 * dt * v[(i, d)]
-                    + h01 * p[(i + 1, d)]
-                    + h11 * dt * v[(i + 1, d)]
+                h00 * pos(i, d)
+                    + h10 * dt * vel(i, d)
+                    + h01 * pos(i + 1, d)
+                    + h11 * dt * vel(i + 1, d)
             };
             (f(0), f(1))
         })
@@ -236,18 +249,26 @@ pub fn plan(
             ));
         }
         if k > 0 {
+            // A jump between solutions: the step differs from the first-order
+            // prediction J^+ dx by much more than the path explains.
+            let (jac, pose) = geometry.chain.jacobian(&q);
+            let dx = super::kinematics::pose_error(&target, &pose);
+            let jjt = jac * jac.transpose() + nalgebra::Matrix6::identity() * 1e-6;
+            let predicted = jjt.cholesky().map(|c| jac.transpose() * c.solve(&dx));
             for j in 0..DOF {
-                let step = (sol.q[j] - q[j]).abs();
-                if step > jump_bound[j] {
+                let step = sol.q[j] - q[j];
+                let pred = predicted.map(|p| p[j]).unwrap_or(0.0);
+                let off = (step - pred).abs();
+                if off > 0.02 + 0.5 * pred.abs() && step.abs() > jump_bound[j] * 0.1 {
                     return Err(refuse(
                         "ik-jump",
                         Some(k),
                         format!(
-                            "A{} jumps {:.4} rad between IK solutions (more than its full speed allows in one \
-                             period, {:.4} rad): singular or switching branch",
+                            "A{} jumps {:.4} rad between IK solutions where the path asks for {:.4} rad: \
+                             near a singularity or switching branch",
                             j + 1,
                             step,
-                            jump_bound[j]
+                            pred
                         ),
                     ));
                 }
@@ -262,7 +283,7 @@ pub fn plan(
     append_braking(&mut joints, period, limits.braking_acceleration());
     Ok(JointPlan {
         period,
-        start_time: traj.dt,
+        start_time: 0.0,
         joints,
         motion_samples,
         tool_targets,

@@ -37,8 +37,10 @@ pub const DEFAULT_CAMERA_ADDR: &str = "127.0.0.1:30002";
 /// servo targets from 0 within one servo session.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Faults {
-    /// Every reply is sent this late.
+    /// Replies are sent this late ...
     pub reply_delay: Duration,
+    /// ... from this servo sample on (`None`: every reply, from the start).
+    pub delay_from_sample: Option<usize>,
     /// From this servo sample on, the sim executes commands but never replies.
     pub silent_from_sample: Option<usize>,
     /// At this servo sample the sim closes the connection (the robot stops).
@@ -479,7 +481,12 @@ fn end_servo(shared: &Shared, observe: bool) {
     let servo = {
         let mut r = lock(&shared.robot);
         r.advance(Instant::now(), shared.tau);
-        r.servo.take()
+        let s = r.servo.take();
+        if observe && let Some(s) = &s {
+            // A stopped servo settles on its last target.
+            r.q = s.target;
+        }
+        s
     };
     let Some(s) = servo else {
         return;
@@ -573,8 +580,15 @@ fn serve_client(mut stream: TcpStream, shared: &Shared) -> std::io::Result<()> {
         }
         let faults = lock(&shared.faults).clone();
         let action = handle(&line, shared, &faults, &mut silent);
+        let delayed = match faults.delay_from_sample {
+            None => true,
+            Some(n) => lock(&shared.robot)
+                .servo
+                .as_ref()
+                .is_some_and(|s| s.samples > n),
+        };
         let reply = |stream: &mut TcpStream, text: &str| -> std::io::Result<()> {
-            if !faults.reply_delay.is_zero() {
+            if delayed && !faults.reply_delay.is_zero() {
                 std::thread::sleep(faults.reply_delay);
             }
             stream.write_all(text.as_bytes())

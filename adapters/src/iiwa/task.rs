@@ -65,10 +65,11 @@ impl MotionLog {
 }
 
 /// The rewards of a measurement: log r = -alpha d^2 at the trajectory sample
-/// nearest t_c, -inf (zero reward) elsewhere. Servo time 0 is the
-/// trajectory's first sample (time dt), so t_c maps to sample round(t_c / dt).
+/// nearest t_c, -inf (zero reward) elsewhere. Servo time 0 is the start of
+/// the movement (trajectory time 0) and sample t is at (t + 1) dt, so t_c
+/// maps to sample round(t_c / dt) - 1 (clamped to the trajectory).
 pub fn rewards_for(d_mm: f64, t_c_s: f64, alpha: f64, steps: usize, dt: f64) -> (Vec<f64>, usize) {
-    let idx = ((t_c_s / dt).round().max(0.0) as usize).min(steps.saturating_sub(1));
+    let idx = (((t_c_s / dt).round() - 1.0).max(0.0) as usize).min(steps.saturating_sub(1));
     let mut r = vec![f64::NEG_INFINITY; steps];
     if steps > 0 {
         r[idx] = -alpha * d_mm * d_mm;
@@ -295,7 +296,7 @@ impl IiwaTask {
                 return failed(steps, meas);
             }
         };
-        let last = (steps.saturating_sub(1)) as f64 * traj.dt;
+        let last = steps as f64 * traj.dt;
         let t_c = m.t_c_s.or(r.default_t_c_s).unwrap_or(last);
         let (rewards, idx) = rewards_for(d, t_c, r.alpha, steps, traj.dt);
         let success = m.caught.unwrap_or(d.abs() <= r.success_distance_mm);

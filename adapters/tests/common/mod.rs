@@ -1,0 +1,141 @@
+//! Helpers shared by the iiwa integration tests: paths, configs, a virtual
+//! robot, a scripted operator that the test can still look at.
+#![allow(dead_code)]
+
+use std::sync::{Arc, Mutex};
+
+use psearch_adapters::iiwa::config::{IiwaTaskConfig, SourceKind};
+use psearch_adapters::iiwa::kinematics::{Chain, joints_from_deg};
+use psearch_adapters::iiwa::{IiwaTask, ScriptedOperator, SimHandle, SimOptions, sim};
+use psearch_core::Trajectory;
+use psearch_core::nalgebra::{DMatrix, Vector3};
+
+pub const DT: f64 = 0.01;
+
+/// The tool point at the default nominal posture: the path's origin in tests.
+pub fn nominal_tool() -> Vector3<f64> {
+    let c = Chain::new(Vector3::from(
+        psearch_adapters::iiwa::config::DEFAULT_TOOL_OFFSET_M,
+    ));
+    c.tool(&joints_from_deg(
+        &psearch_adapters::iiwa::config::DEFAULT_NOMINAL_POSTURE_DEG,
+    ))
+    .translation
+    .vector
+}
+
+/// A trajectory from position and velocity functions, sampled at (t+1) dt.
+pub fn trajectory(steps: usize, dt: f64, f: impl Fn(f64) -> ([f64; 2], [f64; 2])) -> Trajectory {
+    let mut p = DMatrix::zeros(steps, 2);
+    let mut v = DMatrix::zeros(steps, 2);
+    for t in 0..steps {
+        let (pos, vel) = f((t + 1) as f64 * dt);
+        for d in 0..2 {
+            p[(t, d)] = pos[d];
+            v[(t, d)] = vel[d];
+        }
+    }
+    Trajectory {
+        dt,
+        positions: p,
+        velocities: v,
+        accelerations: DMatrix::zeros(steps, 2),
+    }
+}
+
+/// Minimum-jerk move by (dx, dz) over `move_s`, then still until `total_s`.
+pub fn min_jerk(dx: f64, dz: f64, move_s: f64, total_s: f64) -> Trajectory {
+    let steps = (total_s / DT).round() as usize;
+    trajectory(steps, DT, |t| {
+        let s = (t / move_s).min(1.0);
+        let shape = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        let dshape = if t < move_s {
+            (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / move_s
+        } else {
+            0.0
+        };
+        ([dx * shape, dz * shape], [dx * dshape, dz * dshape])
+    })
+}
+
+/// A config for the virtual robot at `addr`: path origin at the nominal tool
+/// point, samples as fast as acknowledged, UDP rewards on an ephemeral port.
+pub fn config(addr: std::net::SocketAddr, camera: Option<std::net::SocketAddr>) -> IiwaTaskConfig {
+    let o = nominal_tool();
+    let mut c = IiwaTaskConfig {
+        address: addr.to_string(),
+        origin_m: [o.x, o.y, o.z],
+        realtime: false,
+        ..Default::default()
+    };
+    // Test paths are short and brisk.
+    c.safety.acceleration_limit_rad_s2 = 20.0;
+    c.safety.acceleration_fraction = 1.0;
+    c.safety.velocity_fraction = 0.8;
+    c.timeouts.reply_s = 0.2;
+    c.timeouts.connect_s = 1.0;
+    c.timeouts.ptp_margin_s = 2.0;
+    c.reward.source = SourceKind::Udp;
+    c.reward.listen = "127.0.0.1:0".into();
+    c.reward.announce = camera.map(|a| a.to_string());
+    c.reward.timeout_s = 1.0;
+    c
+}
+
+pub type SharedOperator = Arc<Mutex<ScriptedOperator>>;
+
+/// An operator who answers yes `yes` times, then no.
+pub fn operator(yes: usize) -> SharedOperator {
+    let op = ScriptedOperator {
+        confirms: std::iter::repeat_n(true, yes).collect(),
+        ..Default::default()
+    };
+    Arc::new(Mutex::new(op))
+}
+
+pub fn task(cfg: &IiwaTaskConfig, op: &SharedOperator, dry_run: bool) -> IiwaTask {
+    IiwaTask::from_config(
+        cfg,
+        std::path::Path::new("."),
+        true,
+        dry_run,
+        Box::new(op.clone()),
+    )
+    .expect("valid config")
+}
+
+pub fn sim_for_tests() -> SimHandle {
+    sim::spawn("127.0.0.1:0".parse().unwrap(), SimOptions::for_tests()).expect("sim starts")
+}
+
+pub fn sim_with(options: SimOptions) -> SimHandle {
+    sim::spawn("127.0.0.1:0".parse().unwrap(), options).expect("sim starts")
+}
+
+/// The command names the sim received, in order (`jpJP` samples collapsed).
+pub fn command_sequence(lines: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for l in lines {
+        let name = l.split('_').next().unwrap_or("").to_string();
+        if name == "jpJP" && out.last().is_some_and(|n| n.starts_with("jpJP")) {
+            continue;
+        }
+        out.push(if name == "jpJP" {
+            "jpJP...".into()
+        } else {
+            name
+        });
+    }
+    out
+}
+
+pub fn status(o: &psearch_core::Outcome) -> String {
+    o.measurement["status"].as_str().unwrap_or("").to_string()
+}
+
+pub fn all_zero(o: &psearch_core::Outcome) -> bool {
+    match &o.rewards {
+        psearch_core::Rewards::Log(v) => v.iter().all(|x| *x == f64::NEG_INFINITY),
+        psearch_core::Rewards::Linear(v) => v.iter().all(|x| *x == 0.0),
+    }
+}
