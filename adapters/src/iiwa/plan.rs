@@ -574,3 +574,236 @@ impl PlanReport {
         s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::iiwa::config::IiwaTaskConfig;
+
+    fn settings() -> crate::iiwa::config::IiwaSettings {
+        let cfg = IiwaTaskConfig {
+            address: "127.0.0.1:30001".into(),
+            ..Default::default()
+        };
+        let mut s = cfg.validate(false).unwrap();
+        s.geometry.origin = s
+            .geometry
+            .chain
+            .tool(&s.geometry.nominal)
+            .translation
+            .vector;
+        s
+    }
+
+    fn traj(steps: usize, dt: f64, f: impl Fn(f64) -> ([f64; 2], [f64; 2])) -> Trajectory {
+        let mut t = Trajectory::zeros(steps, 2, dt);
+        for k in 0..steps {
+            let (p, v) = f((k + 1) as f64 * dt);
+            for d in 0..2 {
+                t.positions[(k, d)] = p[d];
+                t.velocities[(k, d)] = v[d];
+            }
+        }
+        t
+    }
+
+    #[test]
+    fn resampling_is_exact_for_a_constant_acceleration_start_and_cubics() {
+        // x = 0.3 t^2, z = -0.2 t^2: at rest at t = 0, constant acceleration,
+        // so the rest start and every Hermite piece are exact.
+        let t = traj(35, 0.01, |t| {
+            ([0.3 * t * t, -0.2 * t * t], [0.6 * t, -0.4 * t])
+        });
+        let r = resample(&t, 0.004);
+        assert_eq!(r.len(), (0.35f64 / 0.004 + 1e-9).floor() as usize + 1);
+        for (k, &(x, z)) in r.iter().enumerate() {
+            let s = k as f64 * 0.004;
+            assert!(
+                (x - 0.3 * s * s).abs() < 1e-14 && (z + 0.2 * s * s).abs() < 1e-14,
+                "k {k}"
+            );
+        }
+        // A cubic after the first sample is reproduced exactly too.
+        let c = |t: f64| 0.1 + 0.05 * t - 0.4 * t * t + 0.7 * t * t * t;
+        let dc = |t: f64| 0.05 - 0.8 * t + 2.1 * t * t;
+        let t = traj(50, 0.01, |t| ([c(t), 0.0], [dc(t), 0.0]));
+        for (k, &(x, _)) in resample(&t, 0.005).iter().enumerate().skip(2) {
+            let s = k as f64 * 0.005;
+            assert!((x - c(s)).abs() < 1e-13, "k {k}: {x} vs {}", c(s));
+        }
+    }
+
+    #[test]
+    fn braking_ends_at_rest_within_the_braking_acceleration() {
+        let p = 0.005;
+        let v = Joints::from_column_slice(&[0.4, -0.2, 0.0, 0.1, 0.0, 0.0, 0.3]);
+        let mut joints: Vec<Joints> = (0..3).map(|k| v * (k as f64 * p)).collect();
+        let brake = 2.0;
+        append_braking(&mut joints, p, brake);
+        let n = joints.len();
+        let steps = (0.4f64 / (brake * p)).ceil() as usize; // 40
+        assert_eq!(n, 3 + steps - 1);
+        let mut prev_v = v;
+        for k in 2..n - 1 {
+            let vk = (joints[k + 1] - joints[k]) / p;
+            assert!(((vk - prev_v) / p).amax() <= brake + 1e-9);
+            prev_v = vk;
+        }
+        // The last step moves at v / steps: one more step of braking reaches rest.
+        assert!(((joints[n - 1] - joints[n - 2]) / p - v / steps as f64).amax() < 1e-12);
+        // Distance covered while braking: v p (steps - 1) / 2, about v^2 / (2 a).
+        let d = joints[n - 1] - joints[2];
+        assert!((d - v * (p * (steps - 1) as f64 / 2.0)).amax() < 1e-12);
+    }
+
+    fn linear_plan(speed: f64, samples: usize) -> JointPlan {
+        let s = settings();
+        let q0 = s.geometry.nominal;
+        let p = 0.005;
+        let joints: Vec<Joints> = (0..samples)
+            .map(|k| {
+                let mut q = q0;
+                q[0] += speed * p * k as f64;
+                q
+            })
+            .collect();
+        JointPlan {
+            period: p,
+            start_time: 0.0,
+            tool_targets: joints
+                .iter()
+                .map(|q| s.geometry.chain.tool(q).translation.vector)
+                .collect(),
+            motion_samples: samples,
+            joints,
+            max_ik_position_error: 0.0,
+            max_ik_orientation_error: 0.0,
+            ik_time: Duration::ZERO,
+        }
+    }
+
+    #[test]
+    fn the_gate_measures_velocity_against_the_closed_form() {
+        let s = settings();
+        let mut limits = s.limits.clone();
+        limits.acceleration_limit = 1e6; // only velocity matters here
+        let vmax1 = 98f64.to_radians();
+        let plan = linear_plan(0.4 * vmax1, 50);
+        let r = check(&plan, &s.geometry.chain, &limits).unwrap();
+        assert!(
+            (r.peak_velocity_share[0] - 0.4).abs() < 1e-9,
+            "{}",
+            r.peak_velocity_share[0]
+        );
+        assert!(r.peak_velocity_share[1..].iter().all(|&v| v == 0.0));
+        assert!(
+            (r.joint_max_deg[0] - r.joint_min_deg[0] - (0.4 * 98.0 * 0.005 * 49.0)).abs() < 1e-9
+        );
+        let e = check(&linear_plan(0.55 * vmax1, 50), &s.geometry.chain, &limits).unwrap_err();
+        assert_eq!(e.kind, "velocity");
+        assert!(
+            e.reason.contains("A1") && e.reason.contains("55%") && e.reason.contains("50%"),
+            "{e}"
+        );
+        // With the default acceleration limit the same plan cannot start from rest.
+        let e = check(&plan, &s.geometry.chain, &s.limits).unwrap_err();
+        assert_eq!((e.kind, e.sample), ("acceleration", Some(0)));
+        assert!(e.reason.contains("does not start at rest"));
+        let summary = r.summary(None);
+        assert!(
+            summary.contains("A1") && summary.contains("( 40%)"),
+            "{summary}"
+        );
+    }
+
+    #[test]
+    fn the_gate_refuses_limits_and_the_workspace() {
+        let s = settings();
+        let mut plan = linear_plan(0.0, 5);
+        for q in &mut plan.joints {
+            q[3] = -116f64.to_radians(); // A4 limit 120 - 5 deg margin
+        }
+        let e = check(&plan, &s.geometry.chain, &s.limits).unwrap_err();
+        assert_eq!((e.kind, e.sample), ("position", Some(0)));
+        assert!(e.reason.contains("A4 at -116.00 deg"), "{e}");
+        let mut limits = s.limits.clone();
+        limits.workspace_min.z = 0.8; // above the nominal elbow (0.726 m)
+        let e = check(&linear_plan(0.0, 5), &s.geometry.chain, &limits).unwrap_err();
+        assert_eq!(e.kind, "workspace");
+        assert!(e.reason.contains("elbow"), "{e}");
+    }
+
+    #[test]
+    fn ptp_moves_are_checked_along_the_way_and_timed() {
+        let s = settings();
+        let from = s.geometry.nominal;
+        let mut to = from;
+        to[0] += 0.3;
+        let p = check_ptp(&s.geometry.chain, &from, &to, &s.limits, 0.1).unwrap();
+        assert!((p.expected_s - (1.5 * 0.3 / (0.1 * 98f64.to_radians()) + 0.05)).abs() < 1e-12);
+        assert!((p.largest_move_deg - 0.3f64.to_degrees()).abs() < 1e-9);
+        // Tipping the arm forward to horizontal drags the flange below 0.5 m.
+        let mut limits = s.limits.clone();
+        limits.workspace_min.z = 0.5;
+        let mut down = from;
+        down[1] = 100f64.to_radians();
+        down[3] = 0.0;
+        down[5] = -100f64.to_radians();
+        let e = check_ptp(&s.geometry.chain, &from, &down, &limits, 0.1).unwrap_err();
+        assert_eq!(e.kind, "start");
+        assert!(e.reason.contains("leaves the workspace"), "{e}");
+    }
+
+    #[test]
+    fn refusals_name_the_problem() {
+        let s = settings();
+        let t = Trajectory::zeros(10, 3, 0.01);
+        assert_eq!(
+            plan(&t, &s.geometry, &s.limits, 0.005).unwrap_err().kind,
+            "trajectory"
+        );
+        let mut t = traj(10, 0.01, |_| ([0.0, 0.0], [0.0, 0.0]));
+        t.positions[(4, 1)] = f64::NAN;
+        let e = plan(&t, &s.geometry, &s.limits, 0.005).unwrap_err();
+        assert!(
+            e.reason.contains("position entry 1 of sample 4 is NaN"),
+            "{e}"
+        );
+        let far = traj(10, 0.01, |_| ([2.0, 0.0], [0.0, 0.0]));
+        assert_eq!(
+            plan(&far, &s.geometry, &s.limits, 0.005).unwrap_err().kind,
+            "ik"
+        );
+    }
+
+    #[test]
+    fn a_three_and_a_half_second_path_plans_in_well_under_a_second() {
+        let s = settings();
+        // The paper's duration: 3.5 s, here a 0.1 m x 0.08 m ellipse at 0.5 Hz
+        // entered smoothly, sampled every 5 ms (701 IK solves).
+        let w = std::f64::consts::PI;
+        let t = traj(350, 0.01, |t| {
+            let e = (t / 3.5).min(1.0);
+            let g = e * e * (3.0 - 2.0 * e);
+            let dg = 6.0 * e * (1.0 - e) / 3.5;
+            let (x, dx) = (0.05 * (1.0 - (w * t).cos()), 0.05 * w * (w * t).sin());
+            let (z, dz) = (0.04 * (w * t).sin(), 0.04 * w * (w * t).cos());
+            ([g * x, g * z], [dg * x + g * dx, dg * z + g * dz])
+        });
+        let p = plan(&t, &s.geometry, &s.limits, 0.005).unwrap();
+        assert_eq!(p.motion_samples, 701);
+        assert!(p.max_ik_position_error < 1e-7);
+        let report = check(&p, &s.geometry.chain, &s.limits).unwrap();
+        eprintln!(
+            "IK for a 3.5 s path: {} samples in {:.1} ms ({:.1} us per sample)",
+            p.motion_samples,
+            report.ik_ms,
+            report.ik_ms * 1e3 / p.motion_samples as f64
+        );
+        assert!(report.ik_ms < 1000.0, "IK took {} ms", report.ik_ms);
+        // Round trip: every planned pose puts the tool on its target.
+        for (q, target) in p.joints.iter().zip(&p.tool_targets) {
+            assert!((s.geometry.chain.tool(q).translation.vector - target).norm() < 1e-7);
+        }
+    }
+}

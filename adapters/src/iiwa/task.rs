@@ -543,3 +543,24 @@ impl TaskConfig for IiwaTaskConfig {
         Ok(Box::new(task))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::rewards_for;
+
+    #[test]
+    fn rewards_sit_at_the_sample_nearest_t_c_in_log_space() {
+        // d = 80 mm: exp(-64), kept as -64 (the paper's initial policies).
+        let (r, idx) = rewards_for(80.0, 2.0, 0.01, 350, 0.01);
+        assert_eq!(idx, 199); // sample t is at (t + 1) dt
+        assert!((r[199] + 64.0).abs() < 1e-12);
+        assert_eq!(r.iter().filter(|v| v.is_finite()).count(), 1);
+        // d = 400 mm underflows exp() but not its log.
+        let (r, _) = rewards_for(-400.0, 2.0, 0.01, 350, 0.01);
+        assert!((r[199] + 1600.0).abs() < 1e-9);
+        assert_eq!(rewards_for(1.0, 0.0, 0.01, 10, 0.01).1, 0);
+        assert_eq!(rewards_for(1.0, 99.0, 0.01, 10, 0.01).1, 9);
+        assert_eq!(rewards_for(1.0, 0.0149, 0.01, 10, 0.01).1, 0);
+        assert_eq!(rewards_for(1.0, 0.0151, 0.01, 10, 0.01).1, 1);
+    }
+}
