@@ -8,7 +8,7 @@
 //! ptp_relative_velocity = 0.1
 //! tool_offset_m = [0.0, 0.0, 0.161]    # tool point (cup) in the flange frame
 //! origin_m = [0.0, 0.0, 0.0]           # base-frame point of the path's (0, 0)
-//! nominal_posture_deg = [0, 15, 0, -60, 0, -75, 0]
+//! nominal_posture_deg = [0, -10, 0, -90, 0, -80, 0]
 //! [task.safety]
 //! velocity_fraction = 0.5
 //! [task.reward]
@@ -33,7 +33,7 @@ use super::plan::{Geometry, SafetyLimits};
 /// The robot's default address (KST's documented default).
 pub const DEFAULT_ADDRESS: &str = "172.31.1.147:30001";
 /// A posture in front of the robot with the flange (and cup) upright.
-pub const DEFAULT_NOMINAL_POSTURE_DEG: [f64; DOF] = [0.0, 15.0, 0.0, -60.0, 0.0, -75.0, 0.0];
+pub const DEFAULT_NOMINAL_POSTURE_DEG: [f64; DOF] = [0.0, -10.0, 0.0, -90.0, 0.0, -80.0, 0.0];
 /// Pneumatic media flange (61 mm) plus a 100 mm cup holder: measure yours.
 pub const DEFAULT_TOOL_OFFSET_M: [f64; 3] = [0.0, 0.0, 0.161];
 

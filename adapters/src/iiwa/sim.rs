@@ -117,9 +117,10 @@ pub struct TargetCamera {
 impl Default for TargetCamera {
     fn default() -> Self {
         TargetCamera {
-            // 50 mm in front of and 100 mm above where the default virtual
-            // experiment's path passes at 2 s.
-            target_mm: [540.0, 0.0, 1220.0],
+            // 80 mm beyond (+x) where the demonstration of
+            // experiments/iiwa/ball-in-cup-virtual.toml puts the cup at 2 s,
+            // like the paper's initial policies that miss by ~80 mm.
+            target_mm: [400.0, 0.0, 1112.0],
             t_c_s: 2.0,
             catch_radius_mm: 15.0,
         }
