@@ -6,3 +6,11 @@
 //!   that speaks the same protocol on loopback.
 
 pub mod iiwa;
+
+/// Keeps this crate's typetag registration (`[task] type = "iiwa"`) in a
+/// binary: call it (or name any function of this crate) from the binary,
+/// like the facade's `link_components`.
+#[doc(hidden)]
+pub fn link() -> usize {
+    std::hint::black_box(iiwa::IiwaTaskConfig::validate as fn(&_, bool) -> _) as usize
+}

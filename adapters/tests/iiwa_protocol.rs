@@ -281,3 +281,54 @@ fn the_wire_guard_stops_unsafe_targets_before_they_are_sent() {
         "relative speeds above 0.5 are refused"
     );
 }
+
+#[test]
+fn serve_runs_in_the_foreground_until_end() {
+    let e = psearch_adapters::iiwa::sim::serve(
+        "192.0.2.1:30001".parse().unwrap(),
+        SimOptionsForTests::get(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("loopback only"), "{e}");
+    // A free port (bound, then released), served in a thread.
+    let addr = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let h = std::thread::spawn(move || {
+        psearch_adapters::iiwa::sim::serve(addr, SimOptionsForTests::get())
+    });
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let mut raw = loop {
+        if let Ok(s) = TcpStream::connect(addr) {
+            s.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+            break Raw {
+                reader: BufReader::new(s.try_clone().unwrap()),
+                writer: s,
+            };
+        }
+        assert!(Instant::now() < deadline, "serve did not listen");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(
+        matches!(parse_reply(&raw.ask("getJointsPositions\n")).unwrap(), Reply::Values(v) if v.len() == 7)
+    );
+    raw.writer.write_all(b"end\n").unwrap();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while !h.is_finished() {
+        assert!(
+            Instant::now() < deadline,
+            "serve did not return after `end`"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    h.join().unwrap().unwrap();
+}
+
+struct SimOptionsForTests;
+impl SimOptionsForTests {
+    fn get() -> psearch_adapters::iiwa::SimOptions {
+        psearch_adapters::iiwa::SimOptions::for_tests()
+    }
+}

@@ -1,0 +1,312 @@
+//! `[task] type = "iiwa"` as configs: the shipped experiments load, build and
+//! pass the safety gate; bad values fail with errors naming the key; the
+//! virtual experiment runs end to end through the episodic loop.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use psearch_adapters::iiwa::{
+    IiwaTask, IiwaTaskConfig, ScriptedOperator, SimOptions, TargetCamera, sim,
+};
+use psearch_core::config::Experiment;
+use psearch_core::{BuildContext, PolicyConfig, PolicyRepresentation, TaskConfig, Trajectory};
+
+/// Keeps the component crates' typetag registrations linked into this test.
+fn link() {
+    std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
+    std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+}
+
+fn experiments() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/iiwa")
+}
+
+fn shipped() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(experiments())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn task_table(path: &Path) -> IiwaTaskConfig {
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let mut t = table["task"].as_table().unwrap().clone();
+    assert_eq!(t.remove("type").unwrap().as_str(), Some("iiwa"));
+    toml::Value::Table(t).try_into().unwrap()
+}
+
+#[test]
+fn the_shipped_experiments_load_and_build() {
+    link();
+    let files = shipped();
+    let names: Vec<_> = files
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["ball-in-cup-virtual.toml", "ball-in-cup.toml"]);
+    for f in &files {
+        let loaded = Experiment::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let virtual_robot = f.to_string_lossy().contains("virtual");
+        let ctx = BuildContext {
+            assume_yes: virtual_robot,
+            ..loaded.context.clone()
+        };
+        loaded
+            .experiment
+            .build(&ctx)
+            .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let cfg = task_table(f);
+        assert_eq!(
+            cfg.address,
+            if virtual_robot {
+                "127.0.0.1:30001"
+            } else {
+                "172.31.1.147:30001"
+            }
+        );
+        if virtual_robot {
+            assert_eq!(loaded.experiment.rollouts, 30);
+        } else {
+            // --yes is refused for the real robot, naming the key.
+            let ctx = BuildContext {
+                assume_yes: true,
+                ..loaded.context.clone()
+            };
+            let e = loaded
+                .experiment
+                .build(&ctx)
+                .err()
+                .expect("--yes refused")
+                .to_string();
+            assert!(e.contains("task.address") && e.contains("--yes"), "{e}");
+        }
+    }
+}
+
+#[test]
+fn the_shipped_initial_policies_pass_the_safety_gate() {
+    link();
+    for f in shipped() {
+        let table: toml::Table = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+        let ctx = BuildContext {
+            base_dir: experiments(),
+            ..Default::default()
+        };
+        let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
+        let policy = policy.build(&ctx).unwrap();
+        assert_eq!((policy.dims(), policy.steps()), (2, 350));
+        let mut cfg = task_table(&f);
+        cfg.address = "127.0.0.1:1".into();
+        let task = IiwaTask::from_config(
+            &cfg,
+            &experiments(),
+            false,
+            true,
+            Box::new(ScriptedOperator::default()),
+        )
+        .unwrap();
+        let traj = policy.rollout(&policy.initial_theta()).unwrap();
+        let (plan, report) = task
+            .plan(&traj)
+            .unwrap_or_else(|r| panic!("{}: {r}", f.display()));
+        // It starts at the nominal posture: no PTP needed on the virtual robot.
+        let nominal = task.settings().geometry.nominal;
+        assert!(
+            (plan.joints[0] - nominal).amax() < 1e-3,
+            "{}",
+            (plan.joints[0] - nominal).amax()
+        );
+        assert!(report.peak_velocity_share.iter().all(|&s| s <= 0.85));
+        assert!((report.motion_s - 3.5).abs() < 1e-9);
+    }
+}
+
+struct Stub(usize);
+
+impl PolicyRepresentation for Stub {
+    fn dims(&self) -> usize {
+        self.0
+    }
+    fn kernels(&self) -> usize {
+        1
+    }
+    fn steps(&self) -> usize {
+        10
+    }
+    fn dt(&self) -> f64 {
+        0.01
+    }
+    fn initial_theta(&self) -> psearch_core::nalgebra::DVector<f64> {
+        psearch_core::nalgebra::DVector::zeros(self.0)
+    }
+    fn basis(&self) -> &psearch_core::nalgebra::DMatrix<f64> {
+        unimplemented!("not needed")
+    }
+    fn rollout_into(
+        &self,
+        _: &psearch_core::nalgebra::DVector<f64>,
+        _: &mut Trajectory,
+    ) -> psearch_core::Result<()> {
+        Ok(())
+    }
+}
+
+fn build_err(text: &str, assume_yes: bool) -> String {
+    let cfg: Box<dyn TaskConfig> = match toml::from_str::<toml::Value>(text).unwrap().try_into() {
+        Ok(c) => c,
+        Err(e) => return e.to_string(),
+    };
+    let ctx = BuildContext {
+        assume_yes,
+        ..Default::default()
+    };
+    match cfg.build(&Stub(2), &ctx) {
+        Ok(_) => String::new(),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_values_fail_with_errors_that_name_the_key() {
+    let base = "type = \"iiwa\"\naddress = \"127.0.0.1:30001\"\n";
+    assert_eq!(build_err(base, true), "");
+    for (extra, key, what) in [
+        ("servo_period_s = 0.5", "servo_period_s", "[0.001, 0.05]"),
+        (
+            "ptp_relative_velocity = 0.9",
+            "ptp_relative_velocity",
+            "(0, 0.5]",
+        ),
+        (
+            "tool_offset_m = [0.0, 0.0, 2.0]",
+            "tool_offset_m",
+            "longer than 0.5 m",
+        ),
+        (
+            "nominal_posture_deg = [0, 118, 0, 0, 0, 0, 0]",
+            "nominal_posture_deg",
+            "A2",
+        ),
+        (
+            "[safety]\nvelocity_fraction = 1.5",
+            "safety.velocity_fraction",
+            "(0, 1]",
+        ),
+        (
+            "[safety]\nposition_margin_deg = 0.0",
+            "safety.position_margin_deg",
+            "[0.5, 30]",
+        ),
+        (
+            "[safety]\nworkspace_min_m = [0, 0, 2]",
+            "safety.workspace_max_m",
+            "exceed",
+        ),
+        ("[timeouts]\nreply_s = -1", "timeouts.reply_s", "positive"),
+        ("[reward]\nsource = \"file\"", "reward.dir", "folder"),
+        (
+            "[reward]\nlisten = \"somewhere\"",
+            "reward.listen",
+            "IP:port",
+        ),
+        (
+            "[reward]\nsource = \"manual\"\nannounce = \"127.0.0.1:1\"",
+            "reward.announce",
+            "udp",
+        ),
+        (
+            "[reward]\nalpha_per_mm2 = 0",
+            "reward.alpha_per_mm2",
+            "positive",
+        ),
+    ] {
+        let e = build_err(&format!("{base}{extra}\n"), true);
+        assert!(
+            e.starts_with(&format!("{key}:")) && e.contains(what),
+            "{extra}: {e}"
+        );
+    }
+    let e = build_err("type = \"iiwa\"\naddress = \"robot\"\n", true);
+    assert!(e.starts_with("address:") && e.contains("IP:port"), "{e}");
+    // The real robot: no --yes, no streaming faster than real time.
+    let e = build_err("type = \"iiwa\"\naddress = \"172.31.1.147:30001\"\n", true);
+    assert!(e.contains("--yes") && e.contains("loopback only"), "{e}");
+    let e = build_err(
+        "type = \"iiwa\"\naddress = \"172.31.1.147:30001\"\nrealtime = false\n",
+        false,
+    );
+    assert!(e.starts_with("realtime:"), "{e}");
+    // Unknown keys are refused.
+    let e = build_err(&format!("{base}adress = \"x\"\n"), true);
+    assert!(e.contains("adress"), "{e}");
+    // The policy must move x and z.
+    let cfg: Box<dyn TaskConfig> = toml::from_str::<toml::Value>(base)
+        .unwrap()
+        .try_into()
+        .unwrap();
+    let e = cfg
+        .build(
+            &Stub(3),
+            &BuildContext {
+                assume_yes: true,
+                ..Default::default()
+            },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("expected 2, got 3"), "{e}");
+}
+
+#[test]
+fn the_virtual_experiment_runs_through_the_episodic_loop() {
+    link();
+    let cam = TargetCamera::default();
+    let opts = SimOptions {
+        ptp_time_scale: 0.01,
+        ..SimOptions::default()
+    }
+    .with_camera(Box::new(cam), "127.0.0.1:0".parse().unwrap());
+    let sim = sim::spawn("127.0.0.1:0".parse().unwrap(), opts).unwrap();
+    let overrides = [
+        "rollouts=4".to_string(),
+        format!("task.address=\"{}\"", sim.addr()),
+        "task.realtime=false".into(),
+        "task.reward.listen=\"127.0.0.1:0\"".into(),
+        format!("task.reward.announce=\"{}\"", sim.camera_addr().unwrap()),
+    ];
+    let loaded =
+        Experiment::load(&experiments().join("ball-in-cup-virtual.toml"), &overrides).unwrap();
+    let ctx = BuildContext {
+        assume_yes: true,
+        ..loaded.context.clone()
+    };
+    let mut learner = loaded.experiment.build(&ctx).unwrap();
+    let mut seen = Vec::new();
+    learner
+        .run(|r| seen.push((r.index, r.measurement.clone(), r.log_return())))
+        .unwrap();
+    assert_eq!(seen.len(), 4);
+    for (i, m, log_return) in &seen {
+        let status = m["status"].as_str().unwrap();
+        assert!(status == "ok" || status == "refused", "rollout {i}: {m}");
+        if status == "ok" {
+            assert_eq!(m["raw"]["episode"], *i as u64);
+            let d = m["d_mm"].as_f64().unwrap();
+            assert!(
+                (log_return - (-0.01 * d * d)).abs() < 1e-9,
+                "{log_return} vs d = {d}"
+            );
+        }
+    }
+    // Rollout 0 is the initial mean: it passes the gate and is measured.
+    assert_eq!(seen[0].1["status"], "ok", "{}", seen[0].1);
+    assert_eq!(
+        sim.observations().len(),
+        seen.iter().filter(|s| s.1["status"] == "ok").count()
+    );
+}
