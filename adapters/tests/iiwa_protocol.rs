@@ -119,10 +119,13 @@ fn the_virtual_servo_lags_like_a_first_order_filter() {
     let later = raw.joints(&jp("jpJP", &target));
     let elapsed = t0.elapsed().as_secs_f64();
     let share = (later[0] - q0[0]) / 0.01;
-    let expect = 1.0 - (-elapsed / 0.04f64).exp();
+    // The sim saw the two targets at least 40 ms (the sleep) and at most
+    // `elapsed` apart: 1 - exp(-dt / tau) lies between.
+    let lo = 1.0 - (-1.0f64).exp();
+    let hi = 1.0 - (-elapsed / 0.04f64).exp();
     assert!(
-        (share - expect).abs() < 0.03,
-        "moved {share} of the step after {elapsed} s, expected {expect}"
+        share > lo - 0.01 && share < hi + 0.01,
+        "moved {share} of the step after {elapsed} s ({lo} .. {hi})"
     );
     assert_eq!(raw.ask("stopDirectServoJoints\n"), "done\n");
 }

@@ -257,7 +257,10 @@ impl KstClient {
                 reply: format!("{v:?}"),
                 reason: "expected `done`".into(),
             }),
-            Reply::Nak => unreachable!("read_reply turns nak into an error"),
+            Reply::Nak => Err(IiwaError::Nak {
+                peer: self.peer.clone(),
+                command: command.into(),
+            }),
         }
     }
 
@@ -276,7 +279,10 @@ impl KstClient {
                 reply: "done".into(),
                 reason: format!("expected {DOF} joint angles"),
             }),
-            Reply::Nak => unreachable!("read_reply turns nak into an error"),
+            Reply::Nak => Err(IiwaError::Nak {
+                peer: self.peer.clone(),
+                command: command.into(),
+            }),
         }
     }
 
