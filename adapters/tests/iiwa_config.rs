@@ -266,9 +266,10 @@ fn bad_values_fail_with_errors_that_name_the_key() {
 fn the_virtual_experiment_runs_through_the_episodic_loop() {
     link();
     let cam = TargetCamera::default();
+    let task = task_table(&experiments().join("ball-in-cup-virtual.toml"));
     let opts = SimOptions {
         ptp_time_scale: 0.01,
-        ..SimOptions::default()
+        ..SimOptions::for_task(&task)
     }
     .with_camera(Box::new(cam), "127.0.0.1:0".parse().unwrap());
     let sim = sim::spawn("127.0.0.1:0".parse().unwrap(), opts).unwrap();
@@ -303,6 +304,15 @@ fn the_virtual_experiment_runs_through_the_episodic_loop() {
             );
         }
     }
+    // The sim wears the task's tool and starts at its nominal posture.
+    let fresh = SimOptions::for_task(&task);
+    assert_eq!(fresh.tool_offset_m, task.tool_offset_m);
+    assert!(
+        (fresh.initial_joints
+            - psearch_adapters::iiwa::kinematics::joints_from_deg(&task.nominal_posture_deg))
+        .amax()
+            == 0.0
+    );
     // Rollout 0 is the initial mean: it passes the gate and is measured.
     assert_eq!(seen[0].1["status"], "ok", "{}", seen[0].1);
     assert_eq!(

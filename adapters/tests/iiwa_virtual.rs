@@ -94,7 +94,6 @@ fn a_far_start_gets_a_slow_ptp_move_first() {
             "jp",
             "doPTPinJS",
             "getJointsPositions",
-            "getJointsPositions",
             "startDirectServoJoints",
             "jpJP...",
             "stopDirectServoJoints"
@@ -114,9 +113,9 @@ fn a_far_start_gets_a_slow_ptp_move_first() {
         assert!((jp[j] - first[j]).abs() <= 5e-7);
     }
     assert!(
-        lines[7].starts_with("jpJP_") && lines[7][5..] == lines[2][3..],
+        lines[6].starts_with("jpJP_") && lines[6][5..] == lines[2][3..],
         "{} vs {}",
-        lines[7],
+        lines[6],
         lines[2]
     );
     assert!(out.measurement["ptp"]["largest_move_deg"].as_f64().unwrap() > 50.0);
@@ -724,4 +723,85 @@ fn the_virtual_camera_gets_the_executed_cup_path() {
         assert!((plan.tool_targets[2 * k] - at(k - 1)).norm() < 1e-12);
     }
     let _ = joints_from_deg(&[0.0; 7]);
+}
+
+#[test]
+fn the_executed_motion_converts_back_to_a_policy_trajectory() {
+    use psearch_adapters::iiwa::ExecutedMotion;
+    use psearch_core::nalgebra::Vector3;
+    // A cup moving at constant velocity (0.2, 0, -0.1) m/s from (1, 0, 2) m.
+    let times: Vec<f64> = (0..=100).map(|k| k as f64 * 0.005).collect();
+    let m = ExecutedMotion {
+        episode: Some(1),
+        cup_m: times
+            .iter()
+            .map(|&t| Vector3::new(1.0 + 0.2 * t, 0.0, 2.0 - 0.1 * t))
+            .collect(),
+        joints: vec![Joints::zeros(); times.len()],
+        times_s: times,
+    };
+    let origin = Vector3::new(0.5, 0.0, 1.4);
+    let t = m.to_trajectory(origin, 0.01).unwrap();
+    assert_eq!((t.steps(), t.dims()), (50, 2));
+    for k in 0..50 {
+        let s = (k + 1) as f64 * 0.01;
+        assert!((t.positions[(k, 0)] - (0.5 + 0.2 * s)).abs() < 1e-12);
+        assert!((t.positions[(k, 1)] - (0.6 - 0.1 * s)).abs() < 1e-12);
+        assert!(
+            (t.velocities[(k, 0)] - 0.2).abs() < 1e-9 && (t.velocities[(k, 1)] + 0.1).abs() < 1e-9
+        );
+        assert!(t.accelerations[(k, 0)].abs() < 1e-6);
+    }
+    let empty = ExecutedMotion {
+        episode: None,
+        times_s: vec![0.0],
+        joints: vec![Joints::zeros()],
+        cup_m: vec![Vector3::zeros()],
+    };
+    assert!(empty.to_trajectory(origin, 0.01).is_none());
+}
+
+#[test]
+fn an_arm_moved_during_the_confirmation_is_caught_before_servoing() {
+    use psearch_adapters::iiwa::Operator;
+    use std::sync::Arc;
+    struct Nudger(Arc<psearch_adapters::iiwa::SimHandle>);
+    impl Operator for Nudger {
+        fn inform(&mut self, _: &str) {}
+        fn confirm(&mut self, q: &str) -> bool {
+            if q == "Move the robot?" {
+                let mut j = self.0.joints();
+                j[0] += 0.05; // someone pushes the arm in hand-guiding mode
+                self.0.set_joints(j);
+            }
+            true
+        }
+        fn enter_measurement(
+            &mut self,
+            _: u64,
+        ) -> Option<psearch_adapters::iiwa::reward::Measurement> {
+            None
+        }
+    }
+    let sim = Arc::new(sim_for_tests());
+    let cfg = config(sim.addr(), None);
+    let mut t = psearch_adapters::iiwa::IiwaTask::from_config(
+        &cfg,
+        std::path::Path::new("."),
+        true,
+        false,
+        Box::new(Nudger(sim.clone())),
+    )
+    .unwrap();
+    let out = t.execute(&min_jerk(0.05, 0.0, 0.5, 0.6), 0).unwrap();
+    assert_eq!(status(&out), "fault");
+    assert!(
+        out.measurement["reason"]
+            .as_str()
+            .unwrap()
+            .contains("not at the start"),
+        "{}",
+        out.measurement
+    );
+    assert!(!sim.commands().iter().any(|l| l == "startDirectServoJoints"));
 }

@@ -85,6 +85,46 @@ impl ExecutedMotion {
     }
 }
 
+impl ExecutedMotion {
+    /// The cup's executed path as a policy-space trajectory for a task
+    /// simulation: x and z of `cup - origin` (the task config's `origin_m`),
+    /// sampled at (t + 1) dt from servo start until the motion's end, with
+    /// central-difference velocities and accelerations. `None` without motion.
+    pub fn to_trajectory(&self, origin: Vector3<f64>, dt: f64) -> Option<psearch_core::Trajectory> {
+        let end = *self.times_s.last()?;
+        if !(dt > 0.0 && dt.is_finite()) || end <= 0.0 {
+            return None;
+        }
+        let steps = (end / dt + 1e-9).floor() as usize;
+        if steps < 2 {
+            return None;
+        }
+        let mut traj = psearch_core::Trajectory::zeros(steps, 2, dt);
+        let at = |t: f64| self.cup_at(t).map(|p| p - origin);
+        for k in 0..steps {
+            let p = at((k + 1) as f64 * dt)?;
+            traj.positions[(k, 0)] = p.x;
+            traj.positions[(k, 1)] = p.z;
+        }
+        for k in 0..steps {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(steps - 1));
+            let span = (b - a) as f64 * dt;
+            for d in 0..2 {
+                traj.velocities[(k, d)] = (traj.positions[(b, d)] - traj.positions[(a, d)]) / span;
+            }
+        }
+        for k in 0..steps {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(steps - 1));
+            let span = (b - a) as f64 * dt;
+            for d in 0..2 {
+                traj.accelerations[(k, d)] =
+                    (traj.velocities[(b, d)] - traj.velocities[(a, d)]) / span;
+            }
+        }
+        Some(traj)
+    }
+}
+
 /// What a tracker reports for one episode (mm, s from servo start).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
@@ -177,6 +217,17 @@ impl Default for SimOptions {
 }
 
 impl SimOptions {
+    /// The virtual robot for an experiment's `[task]`: its tool offset (so
+    /// the camera sees the cup where the task puts it), the arm at its
+    /// nominal posture; otherwise the defaults.
+    pub fn for_task(task: &super::config::IiwaTaskConfig) -> Self {
+        SimOptions {
+            initial_joints: joints_from_deg(&task.nominal_posture_deg),
+            tool_offset_m: task.tool_offset_m,
+            ..Default::default()
+        }
+    }
+
     /// No camera, instant-ish PTP moves: what most tests want.
     pub fn for_tests() -> Self {
         SimOptions {

@@ -419,35 +419,29 @@ impl Task for IiwaTask {
             let rel = self.settings.ptp_relative_velocity;
             let res = self.client().and_then(|c| {
                 c.set_relative_velocity(rel)?;
-                c.ptp(&start, Duration::from_secs_f64(p.expected_s))?;
-                c.joints()
+                c.ptp(&start, Duration::from_secs_f64(p.expected_s))
             });
-            match res {
-                Ok(q) => {
-                    if let Err(why) = self.settings.envelope.check_step(&q, &start) {
-                        let e = IiwaError::Unsafe(format!(
-                            "after the PTP move the arm is not at the start: {why}"
-                        ));
-                        return self.fault(
-                            rollout,
-                            steps,
-                            "the PTP move to the start",
-                            e,
-                            Some(&log),
-                        );
-                    }
-                }
-                Err(e) => {
-                    return self.fault(rollout, steps, "the PTP move to the start", e, Some(&log));
-                }
+            if let Err(e) = res {
+                return self.fault(rollout, steps, "the PTP move to the start", e, Some(&log));
             }
         }
+        // Read the arm again right before servoing (after the PTP, or after
+        // the operator's confirmation): it must be within one servo step.
         let start_pose = match self.client().and_then(|c| c.joints()) {
             Ok(q) => q,
             Err(e) => {
                 return self.fault(rollout, steps, "reading the joint positions", e, Some(&log));
             }
         };
+        if let Err(why) = self.settings.envelope.check_step(&start_pose, &start) {
+            let e = IiwaError::Unsafe(format!("the arm is not at the start: {why}"));
+            let stage = if ptp.is_some() {
+                "the PTP move to the start"
+            } else {
+                "checking the start"
+            };
+            return self.fault(rollout, steps, stage, e, Some(&log));
+        }
         if let Err(e) = self.source().and_then(|src| src.begin(episode)) {
             return self.fault(
                 rollout,
