@@ -7,6 +7,7 @@
 //! Naming every component crate here also keeps their typetag
 //! registrations linked into whatever uses this crate.
 
+pub use psearch_adapters as adapters;
 pub use psearch_core::*;
 pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
@@ -25,4 +26,5 @@ pub fn link_components() -> usize {
     std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
         ^ std::hint::black_box(tasks::TrajectoryFit::new as fn(&_, usize, &_) -> _) as usize
+        ^ adapters::link()
 }

@@ -61,6 +61,18 @@ enum Command {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// The virtual KUKA iiwa: answers the KST protocol on a loopback port like the robot's
+    /// server, and plays the camera. Serves one client, then exits when it sends `end`.
+    IiwaSim {
+        #[arg(long, default_value = "127.0.0.1:30001")]
+        listen: std::net::SocketAddr,
+        /// Where the simulated camera listens for episode announcements.
+        #[arg(long, default_value = "127.0.0.1:30002")]
+        camera: std::net::SocketAddr,
+        /// Run without the simulated camera (rewards then come from the operator or a file).
+        #[arg(long)]
+        no_camera: bool,
+    },
     /// Validate configs (parse and build every component) without running anything.
     Check {
         #[arg(required = true)]
@@ -172,6 +184,21 @@ fn real_main() -> Result<()> {
                     failed.join("\n  ")
                 );
             }
+        }
+        Command::IiwaSim {
+            listen,
+            camera,
+            no_camera,
+        } => {
+            let mut options = psearch::adapters::iiwa::SimOptions::default();
+            if no_camera {
+                options.camera = None;
+                options.camera_listen = None;
+            } else {
+                options.camera_listen = Some(camera);
+            }
+            eprintln!("psearch: virtual iiwa listening on {listen}");
+            psearch::adapters::iiwa::sim::serve(listen, options).context("iiwa-sim")?;
         }
         Command::Check { configs, overrides } => {
             psearch::sweep::load_all(&configs, &overrides)?;

@@ -106,7 +106,12 @@ pub fn run(loaded: &LoadedExperiment, mut learner: Learner, opts: &RunOptions) -
     write_atomic(&out.join("config.toml"), loaded.resolved_toml())?;
     let mut curve = CsvAppender::create(&out.join("curve.csv"), "rollout,return")?;
     let name = loaded.name();
-    let bar = progress_bar(opts.progress, exp.rollouts as u64, &name);
+    // A robot task prompts the operator on the terminal: no bar over it.
+    let bar = progress_bar(
+        opts.progress && learner.task_is_simulated(),
+        exp.rollouts as u64,
+        &name,
+    );
     let start = Instant::now();
     let result = execute(&mut learner, |r| {
         bar.inc(1);

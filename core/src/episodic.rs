@@ -204,6 +204,12 @@ impl Learner {
     pub fn explorer(&self) -> &dyn Explorer {
         self.explorer.as_ref()
     }
+    /// Whether the task can be duplicated (a simulation), as opposed to a
+    /// robot that talks to an operator on the terminal.
+    pub fn task_is_simulated(&self) -> bool {
+        self.task.try_clone().is_some()
+    }
+
     pub fn is_done(&self) -> bool {
         self.state.stopped.is_some()
     }
@@ -212,7 +218,8 @@ impl Learner {
     /// On error the state is as before the call: nothing already done is lost.
     pub fn step(&mut self) -> Result<&Rollout> {
         let proposal = self.propose()?;
-        self.policy.rollout_into(&proposal.theta, &mut self.trajectory)?;
+        self.policy
+            .rollout_into(&proposal.theta, &mut self.trajectory)?;
         let outcome = self.task.execute(&self.trajectory, proposal.index)?;
         self.commit(proposal, outcome)
     }
@@ -233,7 +240,11 @@ impl Learner {
             self.explorer.sample(&mut rng, &mut self.eps);
             theta += &self.eps;
         }
-        Ok(Proposal { index: k, theta, explored })
+        Ok(Proposal {
+            index: k,
+            theta,
+            explored,
+        })
     }
 
     /// The desired trajectory of `theta` (for executing a proposal outside
@@ -264,7 +275,11 @@ impl Learner {
     }
 
     fn commit(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
-        let Proposal { index: k, theta, explored: explore } = proposal;
+        let Proposal {
+            index: k,
+            theta,
+            explored: explore,
+        } = proposal;
         let last = k + 1 == self.settings.rollouts;
         let mut rollout = Rollout::new(
             k,
