@@ -45,6 +45,16 @@ enum Command {
         #[arg(long)]
         dry_run: bool,
     },
+    /// Continue a run that was stopped (killed, crashed, power cut) from its journal; it ends
+    /// with the same curve and final theta as the run left alone.
+    Resume {
+        dir: PathBuf,
+        /// Answer yes to every operator confirmation (virtual robot and tests only).
+        #[arg(long)]
+        yes: bool,
+        #[arg(long)]
+        dry_run: bool,
+    },
     /// Run every config for seeds 0..N-1 in parallel: DIR/NAME/curve.csv, DIR/summary.csv,
     /// DIR/comparison.svg.
     Sweep {
@@ -142,6 +152,22 @@ fn real_main() -> Result<()> {
                 summary.final_return.unwrap_or(f64::NAN),
                 summary.wall_seconds,
                 out.display()
+            );
+        }
+        Command::Resume { dir, yes, dry_run } => {
+            let context = BuildContext {
+                assume_yes: yes,
+                dry_run,
+                ..Default::default()
+            };
+            let summary = psearch::run::resume(&dir, context, progress)
+                .with_context(|| format!("resume {}", dir.display()))?;
+            println!(
+                "{}: {} rollouts, final return {:.6} -> {}",
+                summary.name,
+                summary.rollouts,
+                summary.final_return.unwrap_or(f64::NAN),
+                dir.display()
             );
         }
         Command::Sweep {

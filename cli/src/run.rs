@@ -13,9 +13,12 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use psearch_core::config::LoadedExperiment;
-use psearch_core::{Error, Learner, Result, Rollout, RunRecord, StopReason};
+use psearch_core::{
+    BuildContext, Error, Experiment, Learner, Result, Rollout, RunRecord, StopReason,
+};
 use serde::Serialize;
 
+use crate::journal::{self, FILE, Journal, Record};
 use crate::output::{CsvAppender, create_dir, write_atomic};
 use crate::plot::{Series, learning_curves};
 use crate::stats::spread;
@@ -94,42 +97,120 @@ pub struct RunOptions {
 /// Returns the summary of a finished run; a run that failed midway has
 /// written its files and returns the error.
 pub fn run(loaded: &LoadedExperiment, mut learner: Learner, opts: &RunOptions) -> Result<Summary> {
-    let exp = &loaded.experiment;
     let out = &opts.out;
-    if !opts.force && (out.join("summary.json").exists() || out.join("curve.csv").exists()) {
+    if !opts.force
+        && [FILE, "summary.json", "curve.csv"]
+            .iter()
+            .any(|f| out.join(f).exists())
+    {
         return Err(Error::Config(format!(
-            "{} already holds a run (curve.csv or summary.json); choose another --out or pass --force",
+            "{} already holds a run; resume it with `psearch resume {0}`, choose another --out, or pass --force",
             out.display()
         )));
     }
     create_dir(out)?;
-    write_atomic(&out.join("config.toml"), loaded.resolved_toml())?;
-    let mut curve = CsvAppender::create(&out.join("curve.csv"), "rollout,return")?;
     let name = loaded.name();
+    let config = loaded.resolved_toml();
+    let mut journal = Journal::create(
+        out,
+        &Record::header(&name, &config, &loaded.context.base_dir),
+    )?;
+    write_atomic(&out.join("config.toml"), &config)?;
+    let mut curve = CsvAppender::create(&out.join("curve.csv"), "rollout,return")?;
+    drive(
+        &name,
+        &mut learner,
+        &mut journal,
+        &mut curve,
+        out,
+        opts.progress,
+    )
+}
+
+/// `psearch resume DIR`: replays the journal (dropping a torn last record)
+/// and runs on to the end. A run that already ended just rewrites its files.
+pub fn resume(dir: &Path, context: BuildContext, progress: bool) -> Result<Summary> {
+    let contents = journal::read(dir)?;
+    let Record::Header {
+        name,
+        config,
+        base_dir,
+        ..
+    } = &contents.header
+    else {
+        return Err(Error::Config("journal without a header".into()));
+    };
+    let on_disk = std::fs::read_to_string(dir.join("config.toml"))
+        .map_err(|e| Error::io(dir.join("config.toml"), e))?;
+    if on_disk != *config {
+        return Err(Error::Config(format!(
+            "{}: config.toml differs from the config this run started with (in its journal); a run resumes only with its own config",
+            dir.display()
+        )));
+    }
+    let context = BuildContext {
+        base_dir: base_dir.clone(),
+        ..context
+    };
+    let loaded = Experiment::parse(config, &[], context)?;
+    let mut learner = loaded.experiment.build(&loaded.context)?;
+    journal::repair(dir, &contents)?;
+    journal::replay(&mut learner, &contents.records, None)?;
+    let mut curve = CsvAppender::create(&dir.join("curve.csv"), "rollout,return")?;
+    for r in learner.rollouts() {
+        curve.row(&format!("{},{}", r.index, r.ret()))?;
+    }
+    let mut journal = Journal::open(&dir.join(FILE))?;
+    drive(name, &mut learner, &mut journal, &mut curve, dir, progress)
+}
+
+/// Runs the learner to its end, journaling and plotting as it goes.
+fn drive(
+    name: &str,
+    learner: &mut Learner,
+    journal: &mut Journal,
+    curve: &mut CsvAppender,
+    out: &Path,
+    progress: bool,
+) -> Result<Summary> {
     // A robot task prompts the operator on the terminal: no bar over it.
     let bar = progress_bar(
-        opts.progress && learner.task_is_simulated(),
-        exp.rollouts as u64,
-        &name,
+        progress && learner.task_is_simulated(),
+        learner.settings().rollouts as u64,
+        name,
     );
+    bar.set_position(learner.rollouts().len() as u64);
     let start = Instant::now();
-    let result = execute(&mut learner, |r| {
+    let mut result = Ok(());
+    while !learner.is_done() {
+        if let Err(e) = learner.step() {
+            result = Err(e);
+            break;
+        }
+        let r = learner.rollouts().last().expect("a rollout was just made");
+        if let Err(e) = journal
+            .append_step(r, learner)
+            .and_then(|_| curve.row(&format!("{},{}", r.index, r.ret())))
+        {
+            result = Err(e);
+            break;
+        }
         bar.inc(1);
-        curve.row(&format!("{},{}", r.index, r.ret()))
-    });
+    }
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
-    let summary = Summary::new(&name, exp.seed, &learner, wall, result.as_ref().err());
+    let seed = learner.settings().seed;
+    let summary = Summary::new(name, seed, learner, wall, result.as_ref().err());
     write_summary(out, &summary)?;
     let returns = learner.record().returns;
     if !returns.is_empty() {
         let curve: Vec<_> = returns.iter().map(|&r| spread(&[r])).collect();
         learning_curves(
             &out.join("curve.svg"),
-            &format!("{name} (seed {})", exp.seed),
+            &format!("{name} (seed {seed})"),
             "return",
             &[Series {
-                name: &name,
+                name,
                 curve: &curve,
             }],
         )?;

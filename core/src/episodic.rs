@@ -274,6 +274,23 @@ impl Learner {
         self.commit(proposal, outcome)
     }
 
+    /// Records a rollout whose parameters were executed before, without
+    /// checking them against this state's proposal: for replaying a run with
+    /// new rewards (`psearch rescore`), where the means legitimately differ.
+    pub fn record_executed(&mut self, executed: Proposal, outcome: Outcome) -> Result<&Rollout> {
+        if self.is_done() {
+            return Err(Error::Config("the run has already ended".into()));
+        }
+        let k = self.state.rollouts.len();
+        if executed.index != k || executed.theta.len() != self.state.theta.len() {
+            return Err(Error::Config(format!(
+                "rollout {} cannot be recorded as rollout {k} of this run",
+                executed.index
+            )));
+        }
+        self.commit(executed, outcome)
+    }
+
     fn commit(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
         let Proposal {
             index: k,

@@ -21,10 +21,12 @@ pub enum Error {
     #[error("task: {0}")]
     Task(String),
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    // `cause` is in the message, so it is deliberately not a `#[source]`
+    // (error chains would print it twice).
+    #[error("{}: {cause}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A config file could not be parsed.
     #[error("{0}")]
@@ -42,10 +44,10 @@ impl Error {
         }
     }
 
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, cause: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            cause,
         }
     }
 

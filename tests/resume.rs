@@ -1,0 +1,243 @@
+//! Runs that survive: kill -9 at random moments and resume, torn journals,
+//! and journals that do not belong to the run.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+const ROLLOUTS: &str = "rollouts=300";
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_psearch"))
+}
+
+fn config() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/correlated-updating.toml")
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("psearch-resume-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn run_to_end(out: &Path) -> Output {
+    bin()
+        .args([
+            "run",
+            &config(),
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            ROLLOUTS,
+        ])
+        .output()
+        .unwrap()
+}
+
+fn resume(dir: &Path) -> Output {
+    bin()
+        .args(["resume", dir.to_str().unwrap()])
+        .output()
+        .unwrap()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn final_theta(dir: &Path) -> serde_json::Value {
+    let s: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
+    s["final_theta"].clone()
+}
+
+fn reference(name: &str) -> PathBuf {
+    let out = tmp(&format!("reference-{name}"));
+    let o = run_to_end(&out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// Deterministic "random" delays (a small LCG), so a failure reproduces.
+fn delays(n: usize) -> Vec<u64> {
+    let mut x: u64 = 0x9e37_79b9;
+    (0..n)
+        .map(|_| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            5 + (x >> 33) % 400
+        })
+        .collect()
+}
+
+#[test]
+fn kill_9_at_random_moments_then_resume_gives_the_uninterrupted_run() {
+    let reference = reference("kill");
+    let curve = read(&reference.join("curve.csv"));
+    let theta = final_theta(&reference);
+    for (i, ms) in delays(8).into_iter().enumerate() {
+        let dir = tmp(&format!("killed-{i}"));
+        let mut child = bin()
+            .args([
+                "run",
+                &config(),
+                "--out",
+                dir.to_str().unwrap(),
+                "--set",
+                ROLLOUTS,
+            ])
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(ms));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        if !dir.join("journal.jsonl").exists() {
+            // Killed before the run began: nothing to resume, and nothing lost.
+            assert!(!dir.join("curve.csv").exists());
+            continue;
+        }
+        // Kill the resume too, sometimes, before letting one finish.
+        if i % 3 == 0 {
+            let mut again = bin()
+                .args(["resume", dir.to_str().unwrap()])
+                .spawn()
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(ms / 2));
+            let _ = again.kill();
+            let _ = again.wait();
+        }
+        let o = resume(&dir);
+        assert!(
+            o.status.success(),
+            "kill after {ms} ms: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert_eq!(read(&dir.join("curve.csv")), curve, "kill after {ms} ms");
+        assert_eq!(final_theta(&dir), theta, "kill after {ms} ms");
+    }
+}
+
+#[test]
+fn a_torn_last_record_is_dropped_and_the_run_completes() {
+    let reference = reference("torn");
+    let full = std::fs::read(reference.join("journal.jsonl")).unwrap();
+    let curve = read(&reference.join("curve.csv"));
+    // Cut inside the last record, inside one in the middle, and right after a newline.
+    let newline_at: Vec<usize> = full
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b == b'\n')
+        .map(|(i, _)| i)
+        .collect();
+    let mid = newline_at[newline_at.len() / 2];
+    for cut in [full.len() - 7, mid + 40, mid + 1, newline_at[0] + 1] {
+        let dir = tmp(&format!("torn-{cut}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+        std::fs::write(dir.join("journal.jsonl"), &full[..cut]).unwrap();
+        let o = resume(&dir);
+        assert!(
+            o.status.success(),
+            "cut at {cut}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert_eq!(read(&dir.join("curve.csv")), curve, "cut at {cut}");
+        // The repaired journal holds complete lines only.
+        assert!(read(&dir.join("journal.jsonl")).ends_with('\n'));
+    }
+}
+
+#[test]
+fn journals_that_do_not_belong_to_the_run_are_refused() {
+    let reference = reference("foreign");
+    // An edited config.toml.
+    let dir = tmp("edited");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("journal.jsonl"), dir.join("journal.jsonl")).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        read(&reference.join("config.toml")).replace("seed = 0", "seed = 1"),
+    )
+    .unwrap();
+    let o = resume(&dir);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("config.toml differs"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // A journal whose rollouts came from another seed (header patched to match).
+    let other = tmp("other-seed");
+    bin()
+        .args([
+            "run",
+            &config(),
+            "--out",
+            other.to_str().unwrap(),
+            "--set",
+            ROLLOUTS,
+            "--seed",
+            "5",
+        ])
+        .output()
+        .unwrap();
+    let dir = tmp("foreign");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+    let ours = read(&reference.join("journal.jsonl"));
+    let theirs = read(&other.join("journal.jsonl"));
+    let header = ours.lines().next().unwrap();
+    let spliced: String = std::iter::once(header)
+        .chain(theirs.lines().skip(1))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(dir.join("journal.jsonl"), spliced).unwrap();
+    let o = resume(&dir);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("does not match"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // Another version's journal.
+    let dir = tmp("version");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+    std::fs::write(
+        dir.join("journal.jsonl"),
+        ours.replacen("\"psearch_version\":\"", "\"psearch_version\":\"9.", 1),
+    )
+    .unwrap();
+    let o = resume(&dir);
+    assert!(
+        !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("written by psearch 9.")
+    );
+
+    // A damaged record in the middle is not silently dropped.
+    let dir = tmp("damaged");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+    let mut lines: Vec<&str> = ours.lines().collect();
+    lines[10] = "{\"kind\":\"rollout\",";
+    std::fs::write(dir.join("journal.jsonl"), lines.join("\n") + "\n").unwrap();
+    let o = resume(&dir);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("line 11"));
+
+    // A directory without a run.
+    let o = resume(&tmp("nothing"));
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("journal.jsonl"));
+}
+
+#[test]
+fn run_refuses_to_overwrite_a_journal() {
+    let reference = reference("overwrite");
+    let o = run_to_end(&reference);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("psearch resume"));
+}
