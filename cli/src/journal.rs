@@ -244,13 +244,16 @@ pub fn repair(dir: &Path, contents: &Contents) -> Result<()> {
         .map_err(|e| Error::io(&path, e))
 }
 
+/// Turns a rollout's stored measurement (and its index) into new rewards.
+pub type Scorer<'a> = &'a mut dyn FnMut(&serde_json::Value, usize) -> Result<Outcome>;
+
 /// Replays journal records through a freshly built learner, checking every
 /// proposal and every recomputed mean against the journal. `rescore`, when
 /// given, replaces each rollout's rewards (from its stored measurement).
 pub fn replay(
     learner: &mut Learner,
     records: &[Record],
-    mut rescore: Option<&mut dyn FnMut(&serde_json::Value, usize) -> Result<Outcome>>,
+    mut rescore: Option<Scorer<'_>>,
 ) -> Result<()> {
     let mismatch =
         |what: String| Error::Config(format!("the journal does not match this run: {what}"));
