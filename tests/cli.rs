@@ -254,3 +254,110 @@ fn check_validates_without_running() {
         stderr(&o)
     );
 }
+
+#[test]
+fn a_sweep_merged_from_3_shards_equals_the_unsharded_sweep() {
+    let configs = [
+        fig3("uncorrelated-updating.toml"),
+        fig3("correlated-updating.toml"),
+    ];
+    let common = ["--seeds", "5", "--set", "rollouts=120"];
+    let full = tmp("shards-full");
+    let mut args = vec![
+        "sweep",
+        &configs[0],
+        &configs[1],
+        "--out",
+        full.to_str().unwrap(),
+    ];
+    args.extend(common);
+    assert!(psearch(&args).status.success());
+    let mut shards = Vec::new();
+    for i in 1..=3 {
+        let dir = tmp(&format!("shard-{i}"));
+        let spec = format!("{i}/3");
+        let mut args = vec![
+            "sweep",
+            &configs[0],
+            &configs[1],
+            "--out",
+            dir.to_str().unwrap(),
+            "--shard",
+            &spec,
+        ];
+        args.extend(common);
+        let o = psearch(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(
+            !dir.join("summary.csv").exists(),
+            "a shard writes no summary of its own"
+        );
+        shards.push(dir);
+    }
+    // Each (config, seed) job ran in exactly one shard.
+    let count = |d: &PathBuf, name: &str| {
+        std::fs::read_dir(d.join("runs").join(name)).map_or(0, |r| r.count())
+    };
+    for name in ["uncorrelated-updating", "correlated-updating"] {
+        assert_eq!(shards.iter().map(|d| count(d, name)).sum::<usize>(), 5);
+    }
+    let merged = tmp("shards-merged");
+    let mut args = vec!["merge"];
+    let names: Vec<String> = shards
+        .iter()
+        .map(|d| d.to_string_lossy().into_owned())
+        .collect();
+    args.extend(names.iter().map(String::as_str));
+    args.extend(["--out", merged.to_str().unwrap()]);
+    let o = psearch(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "summary.csv",
+        "comparison.svg",
+        "correlated-updating/curve.csv",
+        "uncorrelated-updating/runs.csv",
+    ] {
+        assert_eq!(read(&full.join(f)), read(&merged.join(f)), "{f}");
+    }
+    // A missing shard, or one given twice, is refused.
+    let o = psearch(&[
+        "merge",
+        &names[0],
+        &names[1],
+        "--out",
+        tmp("merge-missing").to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("seed"),
+        "{}",
+        stderr(&o)
+    );
+    let o = psearch(&[
+        "merge",
+        &names[0],
+        &names[0],
+        &names[1],
+        "--out",
+        tmp("merge-twice").to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("twice"),
+        "{}",
+        stderr(&o)
+    );
+    let o = psearch(&[
+        "sweep",
+        &configs[0],
+        "--seeds",
+        "2",
+        "--out",
+        tmp("bad-shard").to_str().unwrap(),
+        "--shard",
+        "4/3",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("4/3"),
+        "{}",
+        stderr(&o)
+    );
+}

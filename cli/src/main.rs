@@ -70,6 +70,17 @@ enum Command {
         /// Worker threads (default: all cores). Results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// Run only shard I of N (1-based) of the (config, seed) jobs, e.g. for a Slurm job
+        /// array; combine the shards' folders with `psearch merge`.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<psearch::sweep::Shard>,
+    },
+    /// Combine sweep folders (the shards of one sweep) into one sweep's tables and plot.
+    Merge {
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
     },
     /// The virtual KUKA iiwa: answers the KST protocol on a loopback port like the robot's
     /// server, and plays the camera. Serves one client, then exits when it sends `end`.
@@ -101,6 +112,27 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A sweep exits non-zero when any run failed, after writing the others.
+fn report_failures(results: &[psearch::sweep::ConfigResult], out: &std::path::Path) -> Result<()> {
+    let failed: Vec<String> = results
+        .iter()
+        .flat_map(|r| {
+            r.failures
+                .iter()
+                .map(move |(s, e)| format!("{} seed {s}: {e}", r.name))
+        })
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} run(s) failed (the others are written to {}):\n  {}",
+            failed.len(),
+            out.display(),
+            failed.join("\n  ")
+        );
+    }
+    Ok(())
 }
 
 fn real_main() -> Result<()> {
@@ -176,6 +208,7 @@ fn real_main() -> Result<()> {
             out,
             overrides,
             threads,
+            shard,
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
@@ -190,26 +223,30 @@ fn real_main() -> Result<()> {
                     out: out.clone(),
                     overrides,
                     progress,
+                    shard,
                 },
             )?;
-            let text = std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default();
-            print!("{text}");
-            let failed: Vec<String> = results
-                .iter()
-                .flat_map(|r| {
-                    r.failures
-                        .iter()
-                        .map(move |(s, e)| format!("{} seed {s}: {e}", r.name))
-                })
-                .collect();
-            if !failed.is_empty() {
-                bail!(
-                    "{} run(s) failed (the others are written to {}):\n  {}",
-                    failed.len(),
-                    out.display(),
-                    failed.join("\n  ")
-                );
+            match shard {
+                None => print!(
+                    "{}",
+                    std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default()
+                ),
+                Some(s) => println!(
+                    "shard {}/{} written to {}; combine all shards with `psearch merge`",
+                    s.index,
+                    s.count,
+                    out.display()
+                ),
             }
+            report_failures(&results, &out)?;
+        }
+        Command::Merge { dirs, out } => {
+            let results = psearch::sweep::merge(&dirs, &out)?;
+            print!(
+                "{}",
+                std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default()
+            );
+            report_failures(&results, &out)?;
         }
         Command::IiwaSim {
             listen,

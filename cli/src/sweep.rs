@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use psearch_core::config::LoadedExperiment;
 use psearch_core::{Error, Experiment, Result, RunRecord};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::output::{create_dir, num, write_atomic};
 use crate::plot::{Series, learning_curves};
@@ -27,6 +28,49 @@ pub struct SweepOptions {
     pub out: PathBuf,
     pub overrides: Vec<String>,
     pub progress: bool,
+    /// Run only shard I of N (1-based): the jobs j = I-1, I-1+N, ... of the
+    /// (config, seed) list in config-then-seed order.
+    pub shard: Option<Shard>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let bad = || format!("`{s}`: expected I/N with 1 <= I <= N, e.g. 2/8");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count): (usize, usize) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// What a sweep folder holds: which configs and seeds, and which shard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub names: Vec<String>,
+    pub seeds: u64,
+    pub shard: Option<Shard>,
+}
+
+/// One run's result as stored in DIR/runs/NAME/seed-S.json.
+#[derive(Debug, Serialize, Deserialize)]
+struct StoredRun {
+    seed: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    record: Option<RunRecord>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
 }
 
 /// One config's results over its seeds.
@@ -72,9 +116,17 @@ pub fn load_all(configs: &[PathBuf], overrides: &[String]) -> Result<Vec<LoadedE
 }
 
 /// Runs every (config, seed) job.
-pub fn run_all(loaded: &[LoadedExperiment], seeds: u64, progress: bool) -> Vec<ConfigResult> {
+pub fn run_all(
+    loaded: &[LoadedExperiment],
+    seeds: u64,
+    shard: Option<Shard>,
+    progress: bool,
+) -> Vec<ConfigResult> {
     let jobs: Vec<(usize, u64)> = (0..loaded.len())
         .flat_map(|c| (0..seeds).map(move |s| (c, s)))
+        .enumerate()
+        .filter(|(j, _)| shard.is_none_or(|sh| j % sh.count == sh.index - 1))
+        .map(|(_, job)| job)
         .collect();
     let bar = progress_bar(progress, jobs.len() as u64, "sweep");
     let outcomes: Vec<(usize, u64, Result<RunRecord>)> = jobs
@@ -115,8 +167,146 @@ pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResul
     }
     let loaded = load_all(configs, &opts.overrides)?;
     create_dir(&opts.out)?;
-    let results = run_all(&loaded, opts.seeds, opts.progress);
-    write_results(&opts.out, &results)?;
+    let results = run_all(&loaded, opts.seeds, opts.shard, opts.progress);
+    let manifest = Manifest {
+        names: loaded.iter().map(LoadedExperiment::name).collect(),
+        seeds: opts.seeds,
+        shard: opts.shard,
+    };
+    write_runs(&opts.out, &manifest, &results)?;
+    // A shard holds part of the sweep: `psearch merge` writes the tables.
+    if opts.shard.is_none() {
+        write_results(&opts.out, &results)?;
+    }
+    Ok(results)
+}
+
+fn json_error(path: &Path, e: serde_json::Error) -> Error {
+    Error::Config(format!("{}: {e}", path.display()))
+}
+
+/// DIR/sweep.json and one DIR/runs/NAME/seed-S.json per run.
+fn write_runs(out: &Path, manifest: &Manifest, results: &[ConfigResult]) -> Result<()> {
+    let path = out.join("sweep.json");
+    write_atomic(
+        &path,
+        serde_json::to_string_pretty(manifest).map_err(|e| json_error(&path, e))?,
+    )?;
+    for r in results {
+        let dir = out.join("runs").join(&r.name);
+        create_dir(&dir)?;
+        let stored = r
+            .runs
+            .iter()
+            .map(|(seed, rec)| StoredRun {
+                seed: *seed,
+                record: Some(rec.clone()),
+                error: None,
+            })
+            .chain(r.failures.iter().map(|(seed, e)| StoredRun {
+                seed: *seed,
+                record: None,
+                error: Some(e.to_string()),
+            }));
+        for s in stored {
+            let path = dir.join(format!("seed-{}.json", s.seed));
+            write_atomic(
+                &path,
+                serde_json::to_string(&s).map_err(|e| json_error(&path, e))?,
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// `psearch merge`: combines sweep folders (the shards of one sweep) into
+/// the tables and plot a single-machine sweep writes. Every (config, seed)
+/// must be present exactly once.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
+    let mut manifest: Option<Manifest> = None;
+    let mut shards_seen = BTreeSet::new();
+    for d in dirs {
+        let path = d.join("sweep.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| json_error(&path, e))?;
+        if let Some(first) = &manifest
+            && (first.names != m.names
+                || first.seeds != m.seeds
+                || first.shard.map(|s| s.count) != m.shard.map(|s| s.count))
+        {
+            return Err(Error::Config(format!(
+                "{}: from a different sweep than {}",
+                d.display(),
+                dirs[0].display()
+            )));
+        }
+        if let Some(sh) = m.shard
+            && !shards_seen.insert(sh.index)
+        {
+            return Err(Error::Config(format!(
+                "{}: shard {}/{} given twice",
+                d.display(),
+                sh.index,
+                sh.count
+            )));
+        }
+        manifest.get_or_insert(m);
+    }
+    let manifest =
+        manifest.ok_or_else(|| Error::Config("merge needs at least one sweep folder".into()))?;
+    let mut results: Vec<ConfigResult> = manifest
+        .names
+        .iter()
+        .map(|n| ConfigResult {
+            name: n.clone(),
+            runs: Vec::new(),
+            failures: Vec::new(),
+        })
+        .collect();
+    for r in &mut results {
+        for seed in 0..manifest.seeds {
+            let found: Vec<PathBuf> = dirs
+                .iter()
+                .map(|d| {
+                    d.join("runs")
+                        .join(&r.name)
+                        .join(format!("seed-{seed}.json"))
+                })
+                .filter(|p| p.exists())
+                .collect();
+            let path = match found.as_slice() {
+                [one] => one,
+                [] => {
+                    return Err(Error::Config(format!(
+                        "{} seed {seed}: in none of the folders (a shard missing?)",
+                        r.name
+                    )));
+                }
+                _ => {
+                    return Err(Error::Config(format!(
+                        "{} seed {seed}: in more than one folder",
+                        r.name
+                    )));
+                }
+            };
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+            let s: StoredRun = serde_json::from_str(&text).map_err(|e| json_error(path, e))?;
+            match (s.record, s.error) {
+                (Some(rec), _) => r.runs.push((seed, rec)),
+                (None, e) => r.failures.push((seed, Error::Task(e.unwrap_or_default()))),
+            }
+        }
+    }
+    create_dir(out)?;
+    write_runs(
+        out,
+        &Manifest {
+            shard: None,
+            ..manifest
+        },
+        &results,
+    )?;
+    write_results(out, &results)?;
     Ok(results)
 }
 
