@@ -258,6 +258,10 @@ pub fn replay(
     let mismatch =
         |what: String| Error::Config(format!("the journal does not match this run: {what}"));
     for record in records {
+        // New rewards may end a run sooner (success); the rest is moot.
+        if rescore.is_some() && learner.is_done() {
+            break;
+        }
         match record {
             Record::Header { .. } => return Err(mismatch("a second header".into())),
             Record::Rollout {

@@ -55,6 +55,27 @@ enum Command {
         #[arg(long)]
         dry_run: bool,
     },
+    /// Write the next rollout of a run executed by other software to DIR/next.json and
+    /// DIR/next.csv (starting the run from --config the first time).
+    Ask {
+        dir: PathBuf,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
+    /// Read the result of the rollout asked last (JSON: {"index": K, "rewards": [...]} or
+    /// "log_rewards" or "measurement"), update, and write the next rollout.
+    Tell { dir: PathBuf, result: PathBuf },
+    /// Recompute a run's rewards from its stored measurements with another [task] (from FILE)
+    /// and replay its updates, without executing any rollout.
+    Rescore {
+        dir: PathBuf,
+        #[arg(long)]
+        task: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Run every config for seeds 0..N-1 in parallel: DIR/NAME/curve.csv, DIR/summary.csv,
     /// DIR/comparison.svg.
     Sweep {
@@ -111,6 +132,23 @@ fn main() -> ExitCode {
             eprintln!("psearch: error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+fn report_asked(asked: psearch::external::Asked, dir: &std::path::Path) {
+    match asked {
+        psearch::external::Asked::Next(n) => println!(
+            "rollout {}: trajectory in {} and {}",
+            n.index,
+            dir.join("next.json").display(),
+            dir.join("next.csv").display()
+        ),
+        psearch::external::Asked::Finished(s) => println!(
+            "{}: finished after {} rollouts, final return {:.6}",
+            s.name,
+            s.rollouts,
+            s.final_return.unwrap_or(f64::NAN)
+        ),
     }
 }
 
@@ -239,6 +277,33 @@ fn real_main() -> Result<()> {
                 ),
             }
             report_failures(&results, &out)?;
+        }
+        Command::Ask {
+            dir,
+            config,
+            overrides,
+        } => {
+            let loaded = config
+                .map(|c| Experiment::load(&c, &overrides))
+                .transpose()?;
+            report_asked(psearch::external::ask(&dir, loaded.as_ref())?, &dir);
+        }
+        Command::Tell { dir, result } => {
+            let text = std::fs::read_to_string(&result)
+                .with_context(|| format!("{}", result.display()))?;
+            let parsed: psearch::external::TellResult =
+                serde_json::from_str(&text).with_context(|| format!("{}", result.display()))?;
+            report_asked(psearch::external::tell(&dir, &parsed)?, &dir);
+        }
+        Command::Rescore { dir, task, out } => {
+            let s = psearch::external::rescore(&dir, &task, &out)?;
+            println!(
+                "{}: {} rollouts, final return {:.6} -> {}",
+                s.name,
+                s.rollouts,
+                s.final_return.unwrap_or(f64::NAN),
+                out.display()
+            );
         }
         Command::Merge { dirs, out } => {
             let results = psearch::sweep::merge(&dirs, &out)?;

@@ -97,39 +97,29 @@ pub struct RunOptions {
 /// Returns the summary of a finished run; a run that failed midway has
 /// written its files and returns the error.
 pub fn run(loaded: &LoadedExperiment, mut learner: Learner, opts: &RunOptions) -> Result<Summary> {
-    let out = &opts.out;
-    if !opts.force
-        && [FILE, "summary.json", "curve.csv"]
-            .iter()
-            .any(|f| out.join(f).exists())
-    {
-        return Err(Error::Config(format!(
-            "{} already holds a run; resume it with `psearch resume {0}`, choose another --out, or pass --force",
-            out.display()
-        )));
-    }
-    create_dir(out)?;
-    let name = loaded.name();
-    let config = loaded.resolved_toml();
-    let mut journal = Journal::create(
-        out,
-        &Record::header(&name, &config, &loaded.context.base_dir),
-    )?;
-    write_atomic(&out.join("config.toml"), &config)?;
-    let mut curve = CsvAppender::create(&out.join("curve.csv"), "rollout,return")?;
+    let (mut journal, mut curve) = create_run(loaded, &opts.out, opts.force)?;
     drive(
-        &name,
+        &loaded.name(),
         &mut learner,
         &mut journal,
         &mut curve,
-        out,
+        &opts.out,
         opts.progress,
     )
 }
 
-/// `psearch resume DIR`: replays the journal (dropping a torn last record)
-/// and runs on to the end. A run that already ended just rewrites its files.
-pub fn resume(dir: &Path, context: BuildContext, progress: bool) -> Result<Summary> {
+/// A run's folder reopened: its name and a learner replayed to where the
+/// journal ends (a torn last record dropped from the file).
+pub struct Reopened {
+    pub name: String,
+    pub learner: Learner,
+    pub loaded: LoadedExperiment,
+    pub records: Vec<Record>,
+}
+
+/// Reads DIR's journal and replays it through a learner built from the
+/// config the run started with. `context` carries --yes / --dry-run.
+pub fn reopen(dir: &Path, context: BuildContext) -> Result<Reopened> {
     let contents = journal::read(dir)?;
     let Record::Header {
         name,
@@ -156,12 +146,59 @@ pub fn resume(dir: &Path, context: BuildContext, progress: bool) -> Result<Summa
     let mut learner = loaded.experiment.build(&loaded.context)?;
     journal::repair(dir, &contents)?;
     journal::replay(&mut learner, &contents.records, None)?;
+    Ok(Reopened {
+        name: name.clone(),
+        learner,
+        loaded,
+        records: contents.records,
+    })
+}
+
+/// Rewrites DIR/curve.csv from the learner's rollouts; returns it open for appending.
+pub fn rewrite_curve(dir: &Path, learner: &Learner) -> Result<CsvAppender> {
     let mut curve = CsvAppender::create(&dir.join("curve.csv"), "rollout,return")?;
     for r in learner.rollouts() {
         curve.row(&format!("{},{}", r.index, r.ret()))?;
     }
+    Ok(curve)
+}
+
+/// `psearch resume DIR`: replays the journal (dropping a torn last record)
+/// and runs on to the end. A run that already ended just rewrites its files.
+pub fn resume(dir: &Path, context: BuildContext, progress: bool) -> Result<Summary> {
+    let Reopened {
+        name, mut learner, ..
+    } = reopen(dir, context)?;
+    let mut curve = rewrite_curve(dir, &learner)?;
     let mut journal = Journal::open(&dir.join(FILE))?;
-    drive(name, &mut learner, &mut journal, &mut curve, dir, progress)
+    drive(&name, &mut learner, &mut journal, &mut curve, dir, progress)
+}
+
+/// Creates a run's folder: journal header, resolved config, empty curve.
+pub fn create_run(
+    loaded: &LoadedExperiment,
+    out: &Path,
+    force: bool,
+) -> Result<(Journal, CsvAppender)> {
+    if !force
+        && [FILE, "summary.json", "curve.csv"]
+            .iter()
+            .any(|f| out.join(f).exists())
+    {
+        return Err(Error::Config(format!(
+            "{} already holds a run; resume it with `psearch resume {0}`, choose another --out, or pass --force",
+            out.display()
+        )));
+    }
+    create_dir(out)?;
+    let config = loaded.resolved_toml();
+    let journal = Journal::create(
+        out,
+        &Record::header(&loaded.name(), &config, &loaded.context.base_dir),
+    )?;
+    write_atomic(&out.join("config.toml"), &config)?;
+    let curve = CsvAppender::create(&out.join("curve.csv"), "rollout,return")?;
+    Ok((journal, curve))
 }
 
 /// Runs the learner to its end, journaling and plotting as it goes.
@@ -198,9 +235,26 @@ fn drive(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let wall = start.elapsed().as_secs_f64();
+    let summary = finish(
+        name,
+        learner,
+        out,
+        start.elapsed().as_secs_f64(),
+        result.as_ref().err(),
+    )?;
+    result.map(|_| summary)
+}
+
+/// Writes DIR/summary.json and DIR/curve.svg for the run so far.
+pub fn finish(
+    name: &str,
+    learner: &Learner,
+    out: &Path,
+    wall: f64,
+    error: Option<&Error>,
+) -> Result<Summary> {
     let seed = learner.settings().seed;
-    let summary = Summary::new(name, seed, learner, wall, result.as_ref().err());
+    let summary = Summary::new(name, seed, learner, wall, error);
     write_summary(out, &summary)?;
     let returns = learner.record().returns;
     if !returns.is_empty() {
@@ -215,7 +269,7 @@ fn drive(
             }],
         )?;
     }
-    result.map(|_| summary)
+    Ok(summary)
 }
 
 pub fn write_summary(dir: &Path, summary: &Summary) -> Result<()> {

@@ -204,6 +204,11 @@ impl Learner {
     pub fn explorer(&self) -> &dyn Explorer {
         self.explorer.as_ref()
     }
+    /// Scores a raw measurement with the task's own rule (see [`Task::score`]).
+    pub fn score(&self, measurement: &serde_json::Value) -> Result<Outcome> {
+        self.task.score(measurement, self.policy.steps())
+    }
+
     /// Whether the task can be duplicated (a simulation), as opposed to a
     /// robot that talks to an operator on the terminal.
     pub fn task_is_simulated(&self) -> bool {

@@ -1,0 +1,260 @@
+//! Rollouts executed by other software, and replays with new rewards.
+//!
+//! `psearch ask DIR` writes the next rollout to DIR/next.json and
+//! DIR/next.csv; `psearch tell DIR RESULT` reads its rewards (or raw
+//! measurement) back, updates, and writes the next one. All state lives in
+//! the run's journal, so nothing is lost when a process stops between ask
+//! and tell, and asking twice gives the same rollout.
+//!
+//! `psearch rescore DIR --task FILE --out NEW` recomputes every rollout's
+//! rewards from its stored measurement with another task config and
+//! replays the updates, without executing anything.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use psearch_core::config::LoadedExperiment;
+use psearch_core::{BuildContext, Error, Learner, Outcome, Proposal, Result, Rewards};
+use serde::{Deserialize, Serialize};
+
+use crate::journal::{self, FILE, Journal};
+use crate::output::write_atomic;
+use crate::run::{Reopened, Summary, create_run, finish, reopen, rewrite_curve};
+
+/// DIR/next.json: what to execute next.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct NextRollout {
+    pub index: usize,
+    pub explored: bool,
+    pub theta: Vec<f64>,
+    pub dt: f64,
+    /// Sample times, seconds.
+    pub time: Vec<f64>,
+    /// One row per sample, one value per dimension.
+    pub positions: Vec<Vec<f64>>,
+    pub velocities: Vec<Vec<f64>>,
+    pub accelerations: Vec<Vec<f64>>,
+}
+
+/// What `psearch tell` reads: the rollout's index and either per-step
+/// rewards, per-step log-rewards (`null` = zero reward), or a raw
+/// measurement for the task to score.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TellResult {
+    pub index: usize,
+    #[serde(default)]
+    pub rewards: Option<Vec<f64>>,
+    #[serde(default)]
+    pub log_rewards: Option<Vec<Option<f64>>>,
+    #[serde(default)]
+    pub measurement: Option<serde_json::Value>,
+    #[serde(default)]
+    pub success: Option<bool>,
+}
+
+pub enum Asked {
+    Next(NextRollout),
+    Finished(Summary),
+}
+
+fn next_rollout(learner: &mut Learner, p: &Proposal) -> Result<NextRollout> {
+    let traj = learner.trajectory(&p.theta)?;
+    let rows = |m: &psearch_core::nalgebra::DMatrix<f64>| -> Vec<Vec<f64>> {
+        (0..m.nrows())
+            .map(|t| m.row(t).iter().copied().collect())
+            .collect()
+    };
+    Ok(NextRollout {
+        index: p.index,
+        explored: p.explored,
+        theta: p.theta.iter().copied().collect(),
+        dt: traj.dt,
+        time: (0..traj.steps()).map(|t| traj.time(t)).collect(),
+        positions: rows(&traj.positions),
+        velocities: rows(&traj.velocities),
+        accelerations: rows(&traj.accelerations),
+    })
+}
+
+fn write_next(dir: &Path, next: &NextRollout) -> Result<()> {
+    let dims = next.positions.first().map_or(0, Vec::len);
+    let mut csv = String::from("t");
+    for kind in ["x", "v", "a"] {
+        for d in 0..dims {
+            let _ = write!(csv, ",{kind}{d}");
+        }
+    }
+    csv.push('\n');
+    for t in 0..next.time.len() {
+        let _ = write!(csv, "{}", next.time[t]);
+        for m in [&next.positions, &next.velocities, &next.accelerations] {
+            for v in &m[t] {
+                let _ = write!(csv, ",{v}");
+            }
+        }
+        csv.push('\n');
+    }
+    write_atomic(&dir.join("next.csv"), csv)?;
+    let json = serde_json::to_string_pretty(next).map_err(|e| Error::Config(e.to_string()))?;
+    write_atomic(&dir.join("next.json"), json + "\n")
+}
+
+/// `psearch ask DIR [--config CONFIG]`: starts the run from CONFIG if DIR
+/// holds none, then writes the next rollout.
+pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
+    let has_run = dir.join(FILE).exists();
+    match (has_run, config) {
+        (false, None) => {
+            return Err(Error::Config(format!(
+                "{} holds no run; start one with `psearch ask {0} --config CONFIG`",
+                dir.display()
+            )));
+        }
+        (true, Some(_)) => {
+            return Err(Error::Config(format!(
+                "{} already holds a run; ask again without --config",
+                dir.display()
+            )));
+        }
+        (false, Some(loaded)) => {
+            loaded.experiment.build(&loaded.context)?;
+            create_run(loaded, dir, false)?;
+        }
+        (true, None) => {}
+    }
+    let Reopened {
+        name, mut learner, ..
+    } = reopen(dir, BuildContext::default())?;
+    if learner.is_done() {
+        let _ = std::fs::remove_file(dir.join("next.json"));
+        return finish(&name, &learner, dir, 0.0, None).map(Asked::Finished);
+    }
+    let p = learner.propose()?;
+    let next = next_rollout(&mut learner, &p)?;
+    write_next(dir, &next)?;
+    Ok(Asked::Next(next))
+}
+
+/// `psearch tell DIR RESULT`: records the result of the rollout asked last,
+/// updates, and writes the next rollout (or the summary at the end).
+pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
+    let Reopened {
+        name, mut learner, ..
+    } = reopen(dir, BuildContext::default())?;
+    if learner.is_done() {
+        return Err(Error::Config(format!(
+            "the run in {} has ended; there is nothing to tell",
+            dir.display()
+        )));
+    }
+    let proposal = learner.propose()?;
+    let k = proposal.index;
+    if result.index < k {
+        return Err(Error::Config(format!(
+            "rollout {} was already told; the next is {k}",
+            result.index
+        )));
+    }
+    if result.index > k {
+        return Err(Error::Config(format!(
+            "rollout {} has not been asked; the next is {k}",
+            result.index
+        )));
+    }
+    let outcome = match (&result.rewards, &result.log_rewards, &result.measurement) {
+        (Some(r), None, m) => Outcome {
+            rewards: Rewards::Linear(r.clone()),
+            success: result.success,
+            measurement: m.clone().unwrap_or_default(),
+        },
+        (None, Some(l), m) => Outcome {
+            rewards: Rewards::Log(l.iter().map(|x| x.unwrap_or(f64::NEG_INFINITY)).collect()),
+            success: result.success,
+            measurement: m.clone().unwrap_or_default(),
+        },
+        (None, None, Some(m)) => {
+            let mut o = learner.score(m)?;
+            if result.success.is_some() {
+                o.success = result.success;
+            }
+            o
+        }
+        _ => {
+            return Err(Error::Config(
+                "a result gives exactly one of `rewards`, `log_rewards`, or (alone) `measurement`"
+                    .into(),
+            ));
+        }
+    };
+    learner.tell(proposal, outcome)?;
+    let mut journal = Journal::open(&dir.join(FILE))?;
+    let r = learner.rollouts().last().expect("just told");
+    journal.append_step(r, &learner)?;
+    rewrite_curve(dir, &learner)?;
+    let summary = finish(&name, &learner, dir, 0.0, None)?;
+    if learner.is_done() {
+        let _ = std::fs::remove_file(dir.join("next.json"));
+        let _ = std::fs::remove_file(dir.join("next.csv"));
+        return Ok(Asked::Finished(summary));
+    }
+    let p = learner.propose()?;
+    let next = next_rollout(&mut learner, &p)?;
+    write_next(dir, &next)?;
+    Ok(Asked::Next(next))
+}
+
+/// `psearch rescore DIR --task FILE --out NEW`: FILE holds a `[task]` table
+/// (a whole experiment config is fine: only its task is used).
+pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
+    let Reopened {
+        name,
+        loaded,
+        records,
+        ..
+    } = reopen(dir, BuildContext::default())?;
+    let text = std::fs::read_to_string(task_file).map_err(|e| Error::io(task_file, e))?;
+    let new: toml::Table = toml::from_str(&text)
+        .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
+    let task = new
+        .get("task")
+        .cloned()
+        .ok_or_else(|| Error::Config(format!("{}: no [task] table", task_file.display())))?;
+    let mut table = loaded.table.clone();
+    table.insert("task".into(), task);
+    let text = toml::to_string(&table).map_err(|e| Error::Config(e.to_string()))?;
+    let context = BuildContext {
+        base_dir: task_file
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default(),
+        ..Default::default()
+    };
+    let mut rescored = psearch_core::Experiment::parse(&text, &[], context)
+        .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
+    rescored.experiment.name = Some(format!("{name}-rescored"));
+    let mut learner = rescored.experiment.build(&rescored.context)?;
+    // The rescoring task scores; a second learner keeps the borrow simple.
+    let scorer_learner = rescored.experiment.build(&rescored.context)?;
+    let mut score = |m: &serde_json::Value, index: usize| {
+        scorer_learner.score(m).map_err(|e| Error::Reward {
+            rollout: index,
+            reason: e.to_string(),
+        })
+    };
+    journal::replay(&mut learner, &records, Some(&mut score))?;
+    // The replay is a result, not a run to continue: no journal.
+    if [FILE, "summary.json", "curve.csv"]
+        .iter()
+        .any(|f| out.join(f).exists())
+    {
+        return Err(Error::Config(format!(
+            "{} already holds results; choose another --out",
+            out.display()
+        )));
+    }
+    crate::output::create_dir(out)?;
+    write_atomic(&out.join("config.toml"), rescored.resolved_toml())?;
+    rewrite_curve(out, &learner)?;
+    finish(&rescored.name(), &learner, out, 0.0, None)
+}
