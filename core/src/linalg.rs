@@ -48,18 +48,20 @@ pub fn solve_psd(a: &DMatrix<f64>, b: &DVector<f64>, what: &str) -> Result<DVect
     }
     let fa = to_faer(a);
     if let Ok(llt) = fa.llt(Side::Lower) {
-        // A singular A can pass Cholesky on rounding alone (a last pivot of
-        // ~1e-9 where it is exactly 0); its solve then adds an arbitrary
+        // A singular A can pass Cholesky on rounding alone, with a last
+        // squared pivot far above its true 0 (1e-11 relative has been seen
+        // for a rank-3 4x4 Gram); its solve then adds an arbitrary
         // component along the null space that the residual test below
-        // cannot see. Send such factors to the pseudo-inverse too. For
-        // cond(A) < 1e12 every squared pivot is at least lambda_min >
-        // 1e-12 lambda_max, so well-conditioned systems never take this turn.
+        // cannot see. So Cholesky is trusted only for clearly well
+        // conditioned A (every squared pivot above 1e-8 of the largest);
+        // everything else takes the pseudo-inverse, which gives the same
+        // answer for a nonsingular A and drops the null directions.
         let l = llt.L();
         let pivots = (0..n).map(|i| l[(i, i)] * l[(i, i)]);
         let (min, max) = pivots.fold((f64::INFINITY, 0.0f64), |(lo, hi), d| {
             (lo.min(d), hi.max(d))
         });
-        let singular = n > 0 && min <= 1e-12 * max;
+        let singular = n > 0 && min <= 1e-8 * max;
         let mut rhs = Mat::from_fn(n, 1, |i, _| b[i]);
         llt.solve_in_place(&mut rhs);
         let x = DVector::from_fn(n, |i, _| rhs[(i, 0)]);
