@@ -244,3 +244,38 @@ fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
     .to_string();
     assert!(e.starts_with("explorer.variance"), "{e}");
 }
+
+#[test]
+fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/correlated-updating.toml");
+    let run_on = |threads: usize| {
+        let l = Experiment::load(
+            &path,
+            &["rollouts=40".into(), "rollouts_per_update=4".into()],
+        )
+        .unwrap();
+        let mut learner = l.experiment.build(&l.context).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let record = pool.install(|| learner.run(|_| {})).unwrap();
+        (
+            record.returns,
+            learner.state().updates,
+            learner.theta().clone(),
+        )
+    };
+    let one = run_on(1);
+    assert_eq!(one.0.len(), 40);
+    // An update after rollouts 3, 7, ..., 35; rollout 39 ends the budget.
+    assert_eq!(one.1, 9);
+    assert_eq!(one, run_on(3));
+    // Batches of one are the plain loop.
+    let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
+    let mut plain = l.experiment.build(&l.context).unwrap();
+    assert_eq!(plain.run(|_| {}).unwrap().returns.len(), 40);
+    assert_eq!(plain.state().updates, 39);
+    assert_ne!(plain.record().returns, one.0);
+}

@@ -241,3 +241,34 @@ fn run_refuses_to_overwrite_a_journal() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("psearch resume"));
 }
+
+#[test]
+fn a_batched_run_resumes_from_the_middle_of_a_batch() {
+    let set = ["--set", ROLLOUTS, "--set", "rollouts_per_update=6"];
+    let full = tmp("batch-full");
+    let mut args = vec![
+        "run".to_string(),
+        config(),
+        "--out".into(),
+        full.to_string_lossy().into_owned(),
+    ];
+    args.extend(set.iter().map(|s| s.to_string()));
+    assert!(bin().args(&args).output().unwrap().status.success());
+    let journal = read(&full.join("journal.jsonl"));
+    let lines: Vec<&str> = journal.lines().collect();
+    // Keep the header and the first 100 rollout/update records: mid-batch.
+    for keep in [60, 101, 150] {
+        let dir = tmp(&format!("batch-cut-{keep}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(full.join("config.toml"), dir.join("config.toml")).unwrap();
+        std::fs::write(dir.join("journal.jsonl"), lines[..keep].join("\n") + "\n").unwrap();
+        let o = resume(&dir);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            read(&dir.join("curve.csv")),
+            read(&full.join("curve.csv")),
+            "cut after {keep} lines"
+        );
+        assert_eq!(final_theta(&dir), final_theta(&full));
+    }
+}

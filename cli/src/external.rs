@@ -187,10 +187,11 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
             ));
         }
     };
+    let updates = learner.state().updates;
     learner.tell(proposal, outcome)?;
     let mut journal = Journal::open(&dir.join(FILE))?;
     let r = learner.rollouts().last().expect("just told");
-    journal.append_step(r, &learner)?;
+    journal.append_step(r, &learner, learner.state().updates > updates)?;
     rewrite_curve(dir, &learner)?;
     let summary = finish(&name, &learner, dir, 0.0, None)?;
     if learner.is_done() {

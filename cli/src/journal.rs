@@ -148,10 +148,15 @@ impl Journal {
             .map_err(|e| Error::io(&self.path, e))
     }
 
-    /// Appends a rollout and, when the loop went on to update, the new mean.
-    pub fn append_step(&mut self, rollout: &Rollout, learner: &Learner) -> Result<()> {
+    /// Appends a rollout and, when the loop updated after it, the new mean.
+    pub fn append_step(
+        &mut self,
+        rollout: &Rollout,
+        learner: &Learner,
+        updated: bool,
+    ) -> Result<()> {
         self.append(&Record::rollout(rollout))?;
-        if !learner.is_done() {
+        if updated {
             self.append(&Record::Update {
                 after: rollout.index,
                 theta: learner.theta().iter().copied().collect(),

@@ -219,20 +219,26 @@ fn drive(
     bar.set_position(learner.rollouts().len() as u64);
     let start = Instant::now();
     let mut result = Ok(());
-    while !learner.is_done() {
-        if let Err(e) = learner.step() {
-            result = Err(e);
-            break;
+    while !learner.is_done() && result.is_ok() {
+        let (before, updates) = (learner.rollouts().len(), learner.state().updates);
+        result = learner.step_batch().map(drop);
+        // Journal what was recorded, even when the batch stopped on an error.
+        for r in &learner.rollouts()[before..] {
+            if let Err(e) = journal
+                .append(&Record::rollout(r))
+                .and_then(|_| curve.row(&format!("{},{}", r.index, r.ret())))
+            {
+                result = Err(e);
+                break;
+            }
+            bar.inc(1);
         }
-        let r = learner.rollouts().last().expect("a rollout was just made");
-        if let Err(e) = journal
-            .append_step(r, learner)
-            .and_then(|_| curve.row(&format!("{},{}", r.index, r.ret())))
-        {
-            result = Err(e);
-            break;
+        if result.is_ok() && learner.state().updates > updates {
+            result = journal.append(&Record::Update {
+                after: learner.rollouts().len() - 1,
+                theta: learner.theta().iter().copied().collect(),
+            });
         }
-        bar.inc(1);
     }
     bar.finish_and_clear();
     let summary = finish(

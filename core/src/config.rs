@@ -74,6 +74,9 @@ fn default_reuse_policy() -> usize {
 fn default_reuse_exploration() -> usize {
     20
 }
+fn one() -> usize {
+    1
+}
 fn yes() -> bool {
     true
 }
@@ -104,6 +107,10 @@ pub struct Experiment {
     /// m: best rollouts so far reused for the exploration update.
     #[serde(default = "default_reuse_exploration")]
     pub reuse_exploration: usize,
+    /// Rollouts per update, sampled from the same mean (executed in
+    /// parallel for a simulated task).
+    #[serde(default = "one")]
+    pub rollouts_per_update: usize,
     /// Rollout 0 executes the initial mean without exploration.
     #[serde(default = "yes")]
     pub evaluate_initial: bool,
@@ -233,6 +240,7 @@ impl Experiment {
             rollouts: self.rollouts,
             reuse_policy: self.reuse_policy,
             reuse_exploration: self.reuse_exploration,
+            rollouts_per_update: self.rollouts_per_update,
             evaluate_initial: self.evaluate_initial,
             evaluate_final: self.evaluate_final,
             stop_after_successes: self.stop_after_successes,

@@ -19,6 +19,9 @@ pub struct LoopSettings {
     pub rollouts: usize,
     pub reuse_policy: usize,
     pub reuse_exploration: usize,
+    /// Rollouts sampled from the same mean and exploration before each
+    /// update (executed in parallel when the task can be cloned).
+    pub rollouts_per_update: usize,
     pub evaluate_initial: bool,
     pub evaluate_final: bool,
     pub stop_after_successes: Option<usize>,
@@ -30,6 +33,7 @@ impl LoopSettings {
         crate::error::check::at_least("rollouts", self.rollouts, 1)?;
         crate::error::check::at_least("reuse_policy", self.reuse_policy, 1)?;
         crate::error::check::at_least("reuse_exploration", self.reuse_exploration, 1)?;
+        crate::error::check::at_least("rollouts_per_update", self.rollouts_per_update, 1)?;
         if let Some(n) = self.stop_after_successes {
             crate::error::check::at_least("stop_after_successes", n, 1)?;
         }
@@ -229,13 +233,76 @@ impl Learner {
         self.commit(proposal, outcome)
     }
 
+    /// Executes the rest of the current batch of rollouts (one rollout when
+    /// `rollouts_per_update` is 1), in parallel when the task can be cloned,
+    /// and records them in order. Returns how many were recorded; on error,
+    /// those before the failing one are kept.
+    pub fn step_batch(&mut self) -> Result<usize> {
+        let b = self.settings.rollouts_per_update;
+        let first = self.state.rollouts.len();
+        let end = ((first / b + 1) * b).min(self.settings.rollouts);
+        if b == 1 || end - first == 1 {
+            return self.step().map(|_| 1);
+        }
+        let Some(task) = self.task.try_clone() else {
+            // A robot: one rollout after the other.
+            for done in 0..end - first {
+                if self.is_done() {
+                    return Ok(done);
+                }
+                self.step()?;
+            }
+            return Ok(end - first);
+        };
+        // Every rollout of a batch is proposed from the same state.
+        let mut proposals = Vec::with_capacity(end - first);
+        for index in first..end {
+            proposals.push(self.propose_at(index)?);
+        }
+        let policy = self.policy.as_ref();
+        let outcomes: Vec<Result<Outcome>> = {
+            use rayon::prelude::*;
+            let template = std::sync::Mutex::new(task);
+            proposals
+                .par_iter()
+                .map_init(
+                    || {
+                        let t = template.lock().map(|t| t.try_clone()).ok().flatten();
+                        (t, policy.new_trajectory())
+                    },
+                    |(task, traj), p| {
+                        let task = task
+                            .as_mut()
+                            .ok_or_else(|| Error::Task("the task could not be cloned".into()))?;
+                        policy.rollout_into(&p.theta, traj)?;
+                        task.execute(traj, p.index)
+                    },
+                )
+                .collect()
+        };
+        let mut done = 0;
+        for (p, outcome) in proposals.into_iter().zip(outcomes) {
+            if self.is_done() {
+                break;
+            }
+            self.commit(p, outcome?)?;
+            done += 1;
+        }
+        Ok(done)
+    }
+
     /// The next rollout to execute: a pure function of the state and the
     /// seed, so a replayed journal proposes exactly what the run executed.
     pub fn propose(&mut self) -> Result<Proposal> {
         if self.is_done() {
             return Err(Error::Config("the run has already ended".into()));
         }
-        let k = self.state.rollouts.len();
+        self.propose_at(self.state.rollouts.len())
+    }
+
+    /// The proposal for rollout `k` from the current state (the rollouts
+    /// of one batch all come from the same state).
+    fn propose_at(&mut self, k: usize) -> Result<Proposal> {
         let last = k + 1 == self.settings.rollouts;
         let explored =
             !((k == 0 && self.settings.evaluate_initial) || (last && self.settings.evaluate_final));
@@ -342,7 +409,9 @@ impl Learner {
         };
         self.state.rollouts.push(rollout);
         self.state.ranking.insert(rank, k);
-        if stop.is_none() {
+        // With several rollouts per update, the mean moves after the last of each batch.
+        let batch_end = (k + 1) % self.settings.rollouts_per_update == 0;
+        if stop.is_none() && batch_end {
             match self.update() {
                 Ok(t) => next_theta = Some(t),
                 Err(e) => {
@@ -417,8 +486,12 @@ impl Learner {
     /// Runs to the end, calling `observe` after every rollout.
     pub fn run(&mut self, mut observe: impl FnMut(&Rollout)) -> Result<RunRecord> {
         while !self.is_done() {
-            let r = self.step()?;
-            observe(r);
+            let before = self.state.rollouts.len();
+            let result = self.step_batch();
+            for r in &self.state.rollouts[before..] {
+                observe(r);
+            }
+            result?;
         }
         Ok(self.record())
     }
