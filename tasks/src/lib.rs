@@ -1,1 +1,2 @@
 
+pub mod ball_in_cup;

@@ -1,0 +1,272 @@
+//! The `[task] type = "ball-in-cup"` table and its validated form.
+
+use psearch_core::error::check;
+use psearch_core::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which way along x the ball is swung over the cup: a positive `d` means
+/// the ball came down beyond the cup in this direction ("too far").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum SwingDirection {
+    #[default]
+    #[serde(rename = "+x")]
+    PlusX,
+    #[serde(rename = "-x")]
+    MinusX,
+}
+
+impl SwingDirection {
+    pub fn sign(self) -> f64 {
+        match self {
+            SwingDirection::PlusX => 1.0,
+            SwingDirection::MinusX => -1.0,
+        }
+    }
+}
+
+/// Physical and numerical parameters of the simulation, all in SI units
+/// (metres, seconds, kilograms). Every field has a default; unknown fields
+/// are refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BallInCupConfig {
+    /// Gravity along -z, m/s^2.
+    pub gravity: f64,
+    /// Ball diameter (paper: 40 mm).
+    pub ball_diameter: f64,
+    /// Ball mass (paper: 33.3 g). Only drag depends on it.
+    pub ball_mass: f64,
+    /// String length from the knot beneath the cup's bottom to the ball's
+    /// surface (paper: 320 mm). The ball's centre is at most
+    /// `string_length + ball_diameter / 2` from the knot.
+    pub string_length: f64,
+    /// Inner diameter of the rim (paper: 70 mm).
+    pub rim_diameter: f64,
+    /// Inner depth of the cup, rim to bottom (not in the paper).
+    pub cup_depth: f64,
+    /// Thickness of the cup's walls and bottom.
+    pub wall_thickness: f64,
+    /// Coefficient of restitution of ball-cup impacts, in [0, 1].
+    pub wall_restitution: f64,
+    /// Coulomb friction coefficient of ball-cup impacts.
+    pub wall_friction: f64,
+    /// Coefficient of restitution of the string when it snaps taut, in [0, 1]
+    /// (0: the ball's outward radial speed is absorbed).
+    pub string_restitution: f64,
+    /// Drag coefficient of the ball (0 turns air drag off).
+    pub drag_coefficient: f64,
+    /// Air density, kg/m^3.
+    pub air_density: f64,
+    /// Cartesian speed limit of the end-effector, m/s.
+    pub max_velocity: f64,
+    /// Cartesian acceleration limit of the end-effector, m/s^2.
+    pub max_acceleration: f64,
+    /// Natural frequency of the end-effector's tracking loop, Hz.
+    pub tracking_frequency: f64,
+    /// Damping ratio of the tracking loop.
+    pub tracking_damping: f64,
+    /// Period of the tracking controller (the robot's command rate), s.
+    pub control_period: f64,
+    /// Integration step of the ball; must divide `control_period`.
+    pub time_step: f64,
+    /// Time the cup is held at the trajectory's last sample after the
+    /// movement, before the catch is judged, s.
+    pub settle_time: f64,
+    /// `"+x"` or `"-x"`: the direction in which a positive d is "too far".
+    pub swing_direction: SwingDirection,
+}
+
+impl Default for BallInCupConfig {
+    fn default() -> Self {
+        BallInCupConfig {
+            gravity: 9.81,
+            ball_diameter: 0.040,
+            ball_mass: 0.0333,
+            string_length: 0.320,
+            rim_diameter: 0.070,
+            cup_depth: 0.080,
+            wall_thickness: 0.002,
+            wall_restitution: 0.4,
+            wall_friction: 0.3,
+            string_restitution: 0.0,
+            drag_coefficient: 0.47,
+            air_density: 1.2,
+            max_velocity: 1.7,
+            max_acceleration: 12.0,
+            tracking_frequency: 8.0,
+            tracking_damping: 1.0,
+            control_period: 0.001,
+            time_step: 0.001,
+            settle_time: 0.5,
+            swing_direction: SwingDirection::PlusX,
+        }
+    }
+}
+
+/// Longest movement (trajectory plus settle time) simulated, s.
+pub const MAX_DURATION: f64 = 3600.0;
+
+/// The parameters after validation, with the derived quantities the
+/// integrator uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    pub config: BallInCupConfig,
+    /// g, m/s^2.
+    pub g: f64,
+    /// Ball radius.
+    pub ball_radius: f64,
+    /// Maximum distance from the knot to the ball's centre.
+    pub reach: f64,
+    /// Half the distance between the walls' centre lines.
+    pub wall_x: f64,
+    /// Half the wall thickness.
+    pub wall_half: f64,
+    /// Depth of the bottom's centre line below the rim.
+    pub bottom_z: f64,
+    /// Knot position relative to the rim centre (beneath the bottom).
+    pub knot: [f64; 2],
+    /// Quadratic drag per unit mass: a_drag = -drag |v| v.
+    pub drag: f64,
+    /// Tracking gains.
+    pub kp: f64,
+    pub kd: f64,
+    /// Physics sub-steps per control period.
+    pub substeps: usize,
+    pub h: f64,
+}
+
+impl BallInCupConfig {
+    /// Checks every value; errors name the field.
+    pub fn validate(&self) -> Result<Params> {
+        let c = self;
+        check::positive("gravity", c.gravity)?;
+        check::positive("ball_diameter", c.ball_diameter)?;
+        check::positive("ball_mass", c.ball_mass)?;
+        check::positive("string_length", c.string_length)?;
+        check::positive("rim_diameter", c.rim_diameter)?;
+        check::positive("cup_depth", c.cup_depth)?;
+        check::non_negative("wall_thickness", c.wall_thickness)?;
+        unit_interval("wall_restitution", c.wall_restitution)?;
+        check::non_negative("wall_friction", c.wall_friction)?;
+        unit_interval("string_restitution", c.string_restitution)?;
+        check::non_negative("drag_coefficient", c.drag_coefficient)?;
+        check::non_negative("air_density", c.air_density)?;
+        check::positive("max_velocity", c.max_velocity)?;
+        check::positive("max_acceleration", c.max_acceleration)?;
+        check::positive("tracking_frequency", c.tracking_frequency)?;
+        check::positive("tracking_damping", c.tracking_damping)?;
+        check::positive("control_period", c.control_period)?;
+        check::positive("time_step", c.time_step)?;
+        check::non_negative("settle_time", c.settle_time)?;
+        if c.settle_time > MAX_DURATION {
+            return Err(Error::param("settle_time", format!("must be at most {MAX_DURATION} s, got {}", c.settle_time)));
+        }
+        if c.control_period > 0.01 {
+            return Err(Error::param(
+                "control_period",
+                format!("must be at most 0.01 s (a robot's command period), got {}", c.control_period),
+            ));
+        }
+        if c.time_step > c.control_period * (1.0 + 1e-9) {
+            return Err(Error::param(
+                "time_step",
+                format!("must not exceed control_period ({} s), got {}", c.control_period, c.time_step),
+            ));
+        }
+        let ratio = c.control_period / c.time_step;
+        let substeps = ratio.round();
+        if (ratio - substeps).abs() > 1e-6 * ratio || substeps < 1.0 {
+            return Err(Error::param(
+                "time_step",
+                format!(
+                    "must divide control_period ({} s) into a whole number of steps, got {} ({ratio:.4} steps)",
+                    c.control_period, c.time_step
+                ),
+            ));
+        }
+        if substeps > 1e6 {
+            return Err(Error::param("time_step", format!("is too small ({} s): over a million steps per control period", c.time_step)));
+        }
+        let omega = 2.0 * std::f64::consts::PI * c.tracking_frequency;
+        // The discrete PD loop (zero-order hold) needs omega * period well
+        // below 1 to behave like its continuous model.
+        if omega * c.control_period > 0.5 {
+            return Err(Error::param(
+                "tracking_frequency",
+                format!(
+                    "{} Hz is too high for control_period {} s (2 pi f T must be <= 0.5)",
+                    c.tracking_frequency, c.control_period
+                ),
+            ));
+        }
+        let ball_radius = c.ball_diameter / 2.0;
+        if c.ball_diameter >= c.rim_diameter {
+            return Err(Error::param(
+                "ball_diameter",
+                format!(
+                    "the ball ({} m) must be narrower than the rim (rim_diameter {} m) to fit in the cup",
+                    c.ball_diameter, c.rim_diameter
+                ),
+            ));
+        }
+        if c.cup_depth < c.ball_diameter {
+            return Err(Error::param(
+                "cup_depth",
+                format!("must be at least the ball's diameter ({} m) to hold it, got {}", c.ball_diameter, c.cup_depth),
+            ));
+        }
+        let wall_half = c.wall_thickness / 2.0;
+        let wall_x = c.rim_diameter / 2.0 + wall_half;
+        let bottom_z = -(c.cup_depth + wall_half);
+        let knot = [0.0, -(c.cup_depth + c.wall_thickness)];
+        let reach = c.string_length + ball_radius;
+        // A taut string must keep the ball clear of the cup: the integrator
+        // handles cup contacts only while the string is slack.
+        let far_corner = (wall_x.powi(2) + (knot[1]).powi(2)).sqrt();
+        if reach - ball_radius - wall_half <= far_corner * 1.05 {
+            return Err(Error::param(
+                "string_length",
+                format!(
+                    "must be longer than the cup ({:.3} m from the knot to the rim), got {}",
+                    far_corner, c.string_length
+                ),
+            ));
+        }
+        // The ball must not cross a wall (plus ball) in one step at a
+        // speed of 20 m/s.
+        if 20.0 * c.time_step > ball_radius + wall_half {
+            return Err(Error::param(
+                "time_step",
+                format!(
+                    "{} s is too long: a ball at 20 m/s would move farther than its radius in one step",
+                    c.time_step
+                ),
+            ));
+        }
+        let area = std::f64::consts::PI * ball_radius * ball_radius;
+        let drag = 0.5 * c.air_density * c.drag_coefficient * area / c.ball_mass;
+        Ok(Params {
+            config: c.clone(),
+            g: c.gravity,
+            ball_radius,
+            reach,
+            wall_x,
+            wall_half,
+            bottom_z,
+            knot,
+            drag,
+            kp: omega * omega,
+            kd: 2.0 * c.tracking_damping * omega,
+            substeps: substeps as usize,
+            h: c.control_period / substeps,
+        })
+    }
+}
+
+fn unit_interval(key: &str, v: f64) -> Result<f64> {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(Error::param(key, format!("must be in [0, 1], got {v}")))
+    }
+}

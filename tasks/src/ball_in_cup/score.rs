@@ -1,0 +1,139 @@
+//! From a simulated rollout to the paper's reward.
+//!
+//! d is the signed horizontal distance, in mm, between the ball's centre
+//! and the rim centre at t_c, the moment the ball's centre first comes down
+//! through the rim's height (then the ball and the rim are level, so |d| is
+//! also their Euclidean distance). Positive d: the ball is beyond the cup in
+//! the swing direction (too far); negative: too short.
+//!
+//! A ball that never comes down through the rim's height (it never got
+//! that high, or it is still above the rim at the end) is scored at its
+//! closest approach: d is the smallest Euclidean distance between the
+//! ball's centre and the rim centre over the whole simulation, signed by
+//! the ball's side along the swing direction at that moment (exactly level
+//! counts as too short), and t_c is that moment. The two rules agree where
+//! they meet (a ball that just reaches the rim height).
+//!
+//! The reward r(t_c) = exp(-0.01 d^2) is returned in log form,
+//! log r = -0.01 d^2 at the trajectory sample nearest t_c (the last one if
+//! t_c falls in the settle time after the movement) and -inf elsewhere.
+
+use serde::{Deserialize, Serialize};
+
+use psearch_core::{Outcome, Rewards};
+
+use super::params::SwingDirection;
+use super::sim::Summary;
+
+/// alpha of r = exp(-alpha d^2), per mm^2 (the paper's value).
+pub const ALPHA: f64 = 0.01;
+
+/// log r(t_c) for a distance `d_mm` in millimetres.
+pub fn log_reward(d_mm: f64) -> f64 {
+    -ALPHA * d_mm * d_mm
+}
+
+/// Which rule produced d.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScoredBy {
+    RimCrossing,
+    ClosestApproach,
+}
+
+/// The scored rollout, as stored in `Outcome.measurement`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    pub d_mm: f64,
+    pub t_c: f64,
+    pub scored_by: ScoredBy,
+    pub log_reward: f64,
+    /// Index of the trajectory sample that carries the reward.
+    pub reward_sample: usize,
+    pub ball_at_tc: [f64; 2],
+    pub cup_at_tc: [f64; 2],
+    pub caught: bool,
+    pub catch_time: Option<f64>,
+    pub ball_final: [f64; 2],
+    pub cup_final: [f64; 2],
+    pub max_tracking_deviation_mm: f64,
+    pub max_tracking_deviation_time: f64,
+    pub limits_hit: bool,
+    pub velocity_limited_time: f64,
+    pub acceleration_limited_time: f64,
+    pub peak_commanded_speed: f64,
+    pub peak_commanded_acceleration: f64,
+    pub contacts: usize,
+    pub string_snaps: usize,
+}
+
+/// Scores a simulated rollout.
+pub fn measure(s: &Summary, swing: SwingDirection, steps: usize, dt: f64) -> Measurement {
+    let sign = swing.sign();
+    let (d_mm, t_c, ball, cup, by) = match &s.rim_crossing {
+        Some(c) => (
+            sign * (c.ball[0] - c.cup[0]) * 1000.0,
+            c.t,
+            c.ball,
+            c.cup,
+            ScoredBy::RimCrossing,
+        ),
+        None => {
+            let a = &s.closest;
+            let side = sign * (a.ball[0] - a.cup[0]);
+            let d = if side > 0.0 { a.distance } else { -a.distance };
+            (d * 1000.0, a.t, a.ball, a.cup, ScoredBy::ClosestApproach)
+        }
+    };
+    Measurement {
+        d_mm,
+        t_c,
+        scored_by: by,
+        log_reward: log_reward(d_mm),
+        reward_sample: nearest_sample(t_c, steps, dt),
+        ball_at_tc: ball,
+        cup_at_tc: cup,
+        caught: s.caught,
+        catch_time: s.catch_time,
+        ball_final: s.ball_final,
+        cup_final: s.cup_final,
+        max_tracking_deviation_mm: s.max_tracking_deviation * 1000.0,
+        max_tracking_deviation_time: s.max_tracking_deviation_time,
+        limits_hit: s.limits_hit(),
+        velocity_limited_time: s.velocity_limited_time,
+        acceleration_limited_time: s.acceleration_limited_time,
+        peak_commanded_speed: s.peak_commanded_speed,
+        peak_commanded_acceleration: s.peak_commanded_acceleration,
+        contacts: s.contacts,
+        string_snaps: s.string_snaps,
+    }
+}
+
+/// The trajectory sample nearest time t (sample j is at (j + 1) dt).
+pub fn nearest_sample(t: f64, steps: usize, dt: f64) -> usize {
+    let j = (t / dt).round() - 1.0;
+    if j.is_nan() || j < 0.0 {
+        0
+    } else {
+        (j as usize).min(steps.saturating_sub(1))
+    }
+}
+
+/// The rewards of a measurement: `-0.01 d^2` at the reward sample, `-inf`
+/// elsewhere.
+pub fn rewards(m: &Measurement, steps: usize) -> Rewards {
+    let mut r = vec![f64::NEG_INFINITY; steps];
+    if let Some(slot) = r.get_mut(m.reward_sample) {
+        *slot = m.log_reward;
+    }
+    Rewards::Log(r)
+}
+
+/// The task's outcome: rewards, success = caught, the measurement as JSON.
+pub fn outcome(m: &Measurement, steps: usize) -> Outcome {
+    Outcome {
+        rewards: rewards(m, steps),
+        success: Some(m.caught),
+        measurement: psearch_core::serde_json::to_value(m).unwrap_or(psearch_core::serde_json::Value::Null),
+    }
+}
