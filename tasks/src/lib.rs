@@ -1,2 +1,1 @@
-
 pub mod ball_in_cup;

@@ -30,7 +30,11 @@ pub use sim::{BallStart, Event, EventKind, Recording, Sample, Simulator, Summary
 
 #[typetag::serde(name = "ball-in-cup")]
 impl TaskConfig for BallInCupConfig {
-    fn build(&self, policy: &dyn PolicyRepresentation, _ctx: &BuildContext) -> Result<Box<dyn Task>> {
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Task>> {
         if policy.dims() != 2 {
             return Err(Error::Dimension {
                 what: "ball-in-cup policy dimensions (x, z)".into(),

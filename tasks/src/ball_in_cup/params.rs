@@ -159,18 +159,27 @@ impl BallInCupConfig {
         check::positive("time_step", c.time_step)?;
         check::non_negative("settle_time", c.settle_time)?;
         if c.settle_time > MAX_DURATION {
-            return Err(Error::param("settle_time", format!("must be at most {MAX_DURATION} s, got {}", c.settle_time)));
+            return Err(Error::param(
+                "settle_time",
+                format!("must be at most {MAX_DURATION} s, got {}", c.settle_time),
+            ));
         }
         if c.control_period > 0.01 {
             return Err(Error::param(
                 "control_period",
-                format!("must be at most 0.01 s (a robot's command period), got {}", c.control_period),
+                format!(
+                    "must be at most 0.01 s (a robot's command period), got {}",
+                    c.control_period
+                ),
             ));
         }
         if c.time_step > c.control_period * (1.0 + 1e-9) {
             return Err(Error::param(
                 "time_step",
-                format!("must not exceed control_period ({} s), got {}", c.control_period, c.time_step),
+                format!(
+                    "must not exceed control_period ({} s), got {}",
+                    c.control_period, c.time_step
+                ),
             ));
         }
         let ratio = c.control_period / c.time_step;
@@ -185,7 +194,13 @@ impl BallInCupConfig {
             ));
         }
         if substeps > 1e6 {
-            return Err(Error::param("time_step", format!("is too small ({} s): over a million steps per control period", c.time_step)));
+            return Err(Error::param(
+                "time_step",
+                format!(
+                    "is too small ({} s): over a million steps per control period",
+                    c.time_step
+                ),
+            ));
         }
         let omega = 2.0 * std::f64::consts::PI * c.tracking_frequency;
         // The discrete PD loop (zero-order hold) needs omega * period well
@@ -212,7 +227,10 @@ impl BallInCupConfig {
         if c.cup_depth < c.ball_diameter {
             return Err(Error::param(
                 "cup_depth",
-                format!("must be at least the ball's diameter ({} m) to hold it, got {}", c.ball_diameter, c.cup_depth),
+                format!(
+                    "must be at least the ball's diameter ({} m) to hold it, got {}",
+                    c.ball_diameter, c.cup_depth
+                ),
             ));
         }
         let wall_half = c.wall_thickness / 2.0;

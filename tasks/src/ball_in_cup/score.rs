@@ -134,6 +134,7 @@ pub fn outcome(m: &Measurement, steps: usize) -> Outcome {
     Outcome {
         rewards: rewards(m, steps),
         success: Some(m.caught),
-        measurement: psearch_core::serde_json::to_value(m).unwrap_or(psearch_core::serde_json::Value::Null),
+        measurement: psearch_core::serde_json::to_value(m)
+            .unwrap_or(psearch_core::serde_json::Value::Null),
     }
 }

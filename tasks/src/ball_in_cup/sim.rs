@@ -43,7 +43,10 @@ pub enum Mode {
     Slack,
     /// Taut, with the ball at angle `phi` from straight down (positive
     /// towards +x) and angular rate `omega` about the knot.
-    Taut { phi: f64, omega: f64 },
+    Taut {
+        phi: f64,
+        omega: f64,
+    },
 }
 
 /// The ball's state in the world frame.
@@ -81,7 +84,10 @@ pub enum BallStart {
     Hanging,
     /// At a given world position and velocity. The string is taut if the
     /// ball is at full reach and not moving inwards, slack otherwise.
-    At { position: [f64; 2], velocity: [f64; 2] },
+    At {
+        position: [f64; 2],
+        velocity: [f64; 2],
+    },
 }
 
 /// What happened, at its exact time.
@@ -123,6 +129,7 @@ pub struct Sample {
     /// The executed rim centre.
     pub cup: V2,
     pub ball: V2,
+    pub ball_velocity: V2,
     pub taut: bool,
 }
 
@@ -258,14 +265,23 @@ impl Simulator {
     }
 
     /// Simulates and records the full time series.
-    pub fn simulate_recorded(&self, traj: &Trajectory, start: BallStart) -> Result<(Summary, Recording)> {
+    pub fn simulate_recorded(
+        &self,
+        traj: &Trajectory,
+        start: BallStart,
+    ) -> Result<(Summary, Recording)> {
         let mut rec = Recording::default();
         let s = self.simulate_with(traj, start, &mut rec)?;
         Ok((s, rec))
     }
 
     /// Simulates with an observer of the time series.
-    pub fn simulate_with<O: Observer>(&self, traj: &Trajectory, start: BallStart, obs: &mut O) -> Result<Summary> {
+    pub fn simulate_with<O: Observer>(
+        &self,
+        traj: &Trajectory,
+        start: BallStart,
+        obs: &mut O,
+    ) -> Result<Summary> {
         let reference = Reference::new(traj)?;
         let par = &self.params;
         let period = par.config.control_period;
@@ -318,6 +334,7 @@ impl Simulator {
                 commanded: now.p,
                 cup: tracker.p,
                 ball: run.ball.p,
+                ball_velocity: run.ball.v,
                 taut: matches!(run.ball.mode, Mode::Taut { .. }),
             });
             let mid = reference.at(t + 0.5 * period);
@@ -336,7 +353,9 @@ impl Simulator {
             tracker.v = run.cup.v;
             // Re-anchor the clock to avoid drift from summing h.
             run.t = (k + 1) as f64 * period;
-            if !(run.ball.p.iter().all(|x| x.is_finite()) && run.ball.v.iter().all(|x| x.is_finite())) {
+            if !(run.ball.p.iter().all(|x| x.is_finite())
+                && run.ball.v.iter().all(|x| x.is_finite()))
+            {
                 return Err(Error::Task(format!(
                     "ball-in-cup: the simulation became non-finite at t = {:.4} s",
                     run.t
@@ -350,6 +369,7 @@ impl Simulator {
             commanded: now.p,
             cup: run.cup.p,
             ball: run.ball.p,
+            ball_velocity: run.ball.v,
             taut: matches!(run.ball.mode, Mode::Taut { .. }),
         });
         let caught = self.inside(run.ball.p - run.cup.p);
@@ -379,13 +399,18 @@ impl Simulator {
             BallStart::Hanging => Ok(Ball {
                 p: knot + V2::new(0.0, -self.reach),
                 v: V2::zeros(),
-                mode: Mode::Taut { phi: 0.0, omega: 0.0 },
+                mode: Mode::Taut {
+                    phi: 0.0,
+                    omega: 0.0,
+                },
             }),
             BallStart::At { position, velocity } => {
                 let p = V2::new(position[0], position[1]);
                 let v = V2::new(velocity[0], velocity[1]);
                 if !(p.iter().chain(v.iter()).all(|x| x.is_finite())) {
-                    return Err(Error::Task("ball-in-cup: the ball's start must be finite".into()));
+                    return Err(Error::Task(
+                        "ball-in-cup: the ball's start must be finite".into(),
+                    ));
                 }
                 let r = p - knot;
                 let len = r.norm();
@@ -396,9 +421,15 @@ impl Simulator {
                     )));
                 }
                 if self.distance(p - cup.p).0 < 0.0 {
-                    return Err(Error::Task("ball-in-cup: the ball starts inside the cup's wall".into()));
+                    return Err(Error::Task(
+                        "ball-in-cup: the ball starts inside the cup's wall".into(),
+                    ));
                 }
-                let mut ball = Ball { p, v, mode: Mode::Slack };
+                let mut ball = Ball {
+                    p,
+                    v,
+                    mode: Mode::Slack,
+                };
                 if len >= self.reach * (1.0 - 1e-9) {
                     let phi = r.x.atan2(-r.y);
                     let ut = V2::new(phi.cos(), phi.sin());
@@ -547,7 +578,15 @@ impl Simulator {
 
     /// Root of `f(advance(start, tau))` in (0, hi], given f(0) = f0 and
     /// f(hi) = f1 of opposite signs (Illinois false position).
-    fn root(&self, start: &Ball, cup: &Cup, hi: f64, f0: f64, f1: f64, f: impl Fn(&Ball, &Cup) -> f64) -> f64 {
+    fn root(
+        &self,
+        start: &Ball,
+        cup: &Cup,
+        hi: f64,
+        f0: f64,
+        f1: f64,
+        f: impl Fn(&Ball, &Cup) -> f64,
+    ) -> f64 {
         let (mut a, mut b, mut fa, mut fb) = (0.0, hi, f0, f1);
         let mut side = 0i8;
         for _ in 0..100 {
@@ -602,7 +641,9 @@ impl Simulator {
                             let tau = if e0 >= 0.0 {
                                 0.0
                             } else {
-                                self.root(&start, &cup, rem, e0, e1, |b, c| self.string_excess(b, c))
+                                self.root(&start, &cup, rem, e0, e1, |b, c| {
+                                    self.string_excess(b, c)
+                                })
                             };
                             hit = Some((tau, EventKind::Taut));
                         }
@@ -610,7 +651,9 @@ impl Simulator {
                         if s1 < 0.0 {
                             let s0 = self.distance(start.p - cup.p).0;
                             if s0 > 1e-9 {
-                                let tau = self.root(&start, &cup, rem, s0, s1, |b, c| self.distance(b.p - c.p).0);
+                                let tau = self.root(&start, &cup, rem, s0, s1, |b, c| {
+                                    self.distance(b.p - c.p).0
+                                });
                                 if hit.is_none_or(|(t, _)| tau < t) {
                                     hit = Some((tau, EventKind::Contact));
                                 }
@@ -658,7 +701,10 @@ impl Simulator {
                     run.contacts += 1;
                     self.collide(&at, &cup_at, self.params.config.wall_restitution)
                 }
-                _ => Ball { mode: Mode::Slack, ..at },
+                _ => Ball {
+                    mode: Mode::Slack,
+                    ..at
+                },
             };
             run.obs.event(&Event {
                 t: run.t,
@@ -733,7 +779,11 @@ impl Simulator {
         if vr >= 0.0 && self.tension(&taut, cup) >= 0.0 {
             taut
         } else {
-            Ball { p, v, mode: Mode::Slack }
+            Ball {
+                p,
+                v,
+                mode: Mode::Slack,
+            }
         }
     }
 
@@ -764,7 +814,15 @@ impl Simulator {
 
     /// Rim-height crossings of the ball's centre between `a` and `b`
     /// (a span `tau` long from `start`).
-    fn rim_events<O: Observer>(&self, run: &mut Run<'_, O>, start: &Ball, cup: &Cup, b: &Ball, cup_b: &Cup, tau: f64) {
+    fn rim_events<O: Observer>(
+        &self,
+        run: &mut Run<'_, O>,
+        start: &Ball,
+        cup: &Cup,
+        b: &Ball,
+        cup_b: &Cup,
+        tau: f64,
+    ) {
         let z0 = start.p.y - cup.p.y;
         let z1 = b.p.y - cup_b.p.y;
         let down = z0 > 0.0 && z1 <= 0.0;

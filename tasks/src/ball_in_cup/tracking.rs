@@ -46,10 +46,15 @@ impl<'a> Reference<'a> {
         }
         let steps = traj.steps();
         if steps == 0 {
-            return Err(Error::Task("ball-in-cup: the trajectory has no samples".into()));
+            return Err(Error::Task(
+                "ball-in-cup: the trajectory has no samples".into(),
+            ));
         }
         if !(traj.dt.is_finite() && traj.dt > 0.0) {
-            return Err(Error::Task(format!("ball-in-cup: the trajectory's dt must be positive, got {}", traj.dt)));
+            return Err(Error::Task(format!(
+                "ball-in-cup: the trajectory's dt must be positive, got {}",
+                traj.dt
+            )));
         }
         let duration = traj.dt * steps as f64;
         if duration > MAX_DURATION {
@@ -65,7 +70,10 @@ impl<'a> Reference<'a> {
             });
         }
         const BOUND: f64 = 1e6;
-        for (name, m) in [("position", &traj.positions), ("velocity", &traj.velocities)] {
+        for (name, m) in [
+            ("position", &traj.positions),
+            ("velocity", &traj.velocities),
+        ] {
             for d in 0..2 {
                 for t in 0..steps {
                     let v = m[(t, d)];
