@@ -14,6 +14,8 @@ const T: f64 = 3.5;
 const DT: f64 = 0.01;
 const N: usize = 14; // control points per dimension, the first and last fixed
 const START: [f64; 2] = [0.0, 0.0];
+/// Where the demonstration starts in the robot's base frame (x forward, z up).
+const OFFSET: [f64; 2] = [0.5, 0.6];
 
 struct Rng(u64);
 impl Rng {
@@ -87,7 +89,9 @@ fn score(task: &BallInCup, params: &[f64]) -> (f64, f64, bool) {
     let size: f64 = params.iter().map(|p| p * p).sum::<f64>();
     let mut f =
         -0.01 * m.d_mm.abs().min(400.0).powi(2) / 10.0 - 1000.0 * (over_v + over_a) - 20.0 * size;
-    if m.caught {
+    // The catch should happen within the movement, not in the settle time.
+    f -= 200.0 * (m.t_c - 3.1).max(0.0);
+    if m.caught && m.catch_time.is_some_and(|t| t <= 3.3) {
         f += 100.0;
     }
     (f, m.d_mm, m.caught)
@@ -137,7 +141,8 @@ fn main() {
     for j in 0..=rows {
         let t = j as f64 * DT;
         let (p, _) = spline(&best, t);
-        csv.push_str(&format!("{t:.3},{:.6},{:.6}\n", p[0], p[1]));
+        // Searched about the origin, written in the robot's frame.
+        csv.push_str(&format!("{t:.3},{:.6},{:.6}\n", p[0] + OFFSET[0], p[1] + OFFSET[1]));
     }
     std::fs::write(&out, csv).expect("write the demo");
     eprintln!("wrote {out}");

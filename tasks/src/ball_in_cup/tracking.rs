@@ -69,31 +69,35 @@ impl<'a> Reference<'a> {
                 got: traj.velocities.nrows(),
             });
         }
+        // Positions beyond 1000 km are refused (the tracking loop's
+        // arithmetic stays far from overflow below that); velocities are
+        // only used to place the start and need only be finite.
         const BOUND: f64 = 1e6;
-        for (name, m) in [
-            ("position", &traj.positions),
-            ("velocity", &traj.velocities),
-        ] {
+        for (name, m, bound) in [("position", &traj.positions, BOUND), ("velocity", &traj.velocities, f64::MAX)] {
             for d in 0..2 {
                 for t in 0..steps {
                     let v = m[(t, d)];
-                    if !v.is_finite() || v.abs() > BOUND {
+                    if !v.is_finite() || v.abs() > bound {
                         let axis = if d == 0 { "x" } else { "z" };
+                        let limit = if bound < f64::MAX { format!(" and within {bound:e} m") } else { String::new() };
                         return Err(Error::Task(format!(
                             "ball-in-cup: trajectory {name} {axis} at sample {t} (t = {:.4} s) is {v}; \
-                             it must be finite and within {BOUND:e}",
+                             it must be finite{limit}",
                             traj.time(t)
                         )));
                     }
                 }
             }
         }
-        let p0 = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]);
         let v0 = V2::new(traj.velocities[(0, 0)], traj.velocities[(0, 1)]);
+        // The start one sample before the first, not farther than the first
+        // sample's own speed over dt allows (a huge v0 must not fling it).
+        let step_back = (v0 * traj.dt).map(|x| x.clamp(-BOUND, BOUND));
+        let p0 = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]);
         Ok(Reference {
             traj,
             dt: traj.dt,
-            start: p0 - v0 * traj.dt,
+            start: p0 - step_back,
             nodes: steps + 1,
         })
     }
