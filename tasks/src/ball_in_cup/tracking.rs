@@ -10,6 +10,11 @@ use super::params::{MAX_DURATION, Params};
 
 pub type V2 = Vector2<f64>;
 
+/// Largest start coordinate accepted, m.
+pub const START_BOUND: f64 = 1e6;
+/// Tracking errors beyond this (m, m/s) saturate: the limits act long before.
+const ERROR_CAP: f64 = 1e3;
+
 /// The commanded trajectory as a C1 cubic spline (Catmull-Rom tangents from
 /// the sample positions): the robot is sent positions; a jerky sample shows
 /// up as large reference accelerations, not as inconsistent velocities.
@@ -69,20 +74,17 @@ impl<'a> Reference<'a> {
                 got: traj.velocities.nrows(),
             });
         }
-        // Positions beyond 1000 km are refused (the tracking loop's
-        // arithmetic stays far from overflow below that); velocities are
-        // only used to place the start and need only be finite.
-        const BOUND: f64 = 1e6;
-        for (name, m, bound) in [("position", &traj.positions, BOUND), ("velocity", &traj.velocities, f64::MAX)] {
+        // Every value must be finite. Far-off targets are fine (the robot
+        // runs into its limits and the tracking error saturates), but the
+        // start is where the robot stands and must be sensible.
+        for (name, m) in [("position", &traj.positions), ("velocity", &traj.velocities)] {
             for d in 0..2 {
                 for t in 0..steps {
                     let v = m[(t, d)];
-                    if !v.is_finite() || v.abs() > bound {
+                    if !v.is_finite() {
                         let axis = if d == 0 { "x" } else { "z" };
-                        let limit = if bound < f64::MAX { format!(" and within {bound:e} m") } else { String::new() };
                         return Err(Error::Task(format!(
-                            "ball-in-cup: trajectory {name} {axis} at sample {t} (t = {:.4} s) is {v}; \
-                             it must be finite{limit}",
+                            "ball-in-cup: trajectory {name} {axis} at sample {t} (t = {:.4} s) is {v}; it must be finite",
                             traj.time(t)
                         )));
                     }
@@ -90,14 +92,18 @@ impl<'a> Reference<'a> {
             }
         }
         let v0 = V2::new(traj.velocities[(0, 0)], traj.velocities[(0, 1)]);
-        // The start one sample before the first, not farther than the first
-        // sample's own speed over dt allows (a huge v0 must not fling it).
-        let step_back = (v0 * traj.dt).map(|x| x.clamp(-BOUND, BOUND));
-        let p0 = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]);
+        let start = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]) - v0 * traj.dt;
+        if !start.iter().all(|x| x.is_finite() && x.abs() <= START_BOUND) {
+            return Err(Error::Task(format!(
+                "ball-in-cup: the trajectory starts at ({}, {}) m (first sample minus velocity * dt); \
+                 the start must be within {START_BOUND:e} m of the origin",
+                start.x, start.y
+            )));
+        }
         Ok(Reference {
             traj,
             dt: traj.dt,
-            start: p0 - step_back,
+            start,
             nodes: steps + 1,
         })
     }
@@ -176,6 +182,18 @@ impl<'a> Reference<'a> {
     }
 }
 
+/// `e` scaled down to norm `cap` if longer (without overflowing for huge e).
+#[inline]
+fn saturate(e: V2, cap: f64) -> V2 {
+    let m = e.x.abs().max(e.y.abs());
+    if m <= cap * std::f64::consts::FRAC_1_SQRT_2 {
+        return e;
+    }
+    let u = e / m;
+    let n = u.norm();
+    if m * n > cap { u * (cap / n) } else { e }
+}
+
 /// The end-effector's state and the tracking loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tracker {
@@ -214,7 +232,9 @@ impl Tracker {
     #[inline]
     pub fn command(&self, now: &RefState, mid_acc: V2, period: f64) -> (V2, LimitFlags) {
         let mut flags = LimitFlags::default();
-        let mut a = mid_acc + (now.p - self.p) * self.kp + (now.v - self.v) * self.kd;
+        let mut a = saturate(mid_acc, ERROR_CAP * self.kp)
+            + saturate(now.p - self.p, ERROR_CAP) * self.kp
+            + saturate(now.v - self.v, ERROR_CAP) * self.kd;
         let n = a.norm();
         if n > self.a_max {
             a *= self.a_max / n;
