@@ -52,13 +52,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .step_by(10)
                     .map(|r| format!("{:.0}", r.measurement["d_mm"].as_f64().unwrap_or(f64::NAN)))
                     .collect();
-                println!("  seed {seed}: success at {:?} (of {}); d every 10: {}", rec.success_at, rec.returns.len(), ds.join(" "));
+                println!(
+                    "  seed {seed}: success at {:?} (of {}); d every 10: {}",
+                    rec.success_at,
+                    rec.returns.len(),
+                    ds.join(" ")
+                );
                 at.push(rec.success_at);
             }
             let mut ok: Vec<usize> = at.iter().flatten().map(|k| k + 1).collect();
             ok.sort();
-            let median = if ok.is_empty() { f64::NAN } else { ok[ok.len() / 2] as f64 };
-            println!("  {} of {runs} succeeded; median rollouts to the 5th catch {median}", ok.len());
+            let median = if ok.is_empty() {
+                f64::NAN
+            } else {
+                ok[ok.len() / 2] as f64
+            };
+            println!(
+                "  {} of {runs} succeeded; median rollouts to the 5th catch {median}",
+                ok.len()
+            );
         }
     }
     Ok(())

@@ -142,7 +142,11 @@ fn main() {
         let t = j as f64 * DT;
         let (p, _) = spline(&best, t);
         // Searched about the origin, written in the robot's frame.
-        csv.push_str(&format!("{t:.3},{:.6},{:.6}\n", p[0] + OFFSET[0], p[1] + OFFSET[1]));
+        csv.push_str(&format!(
+            "{t:.3},{:.6},{:.6}\n",
+            p[0] + OFFSET[0],
+            p[1] + OFFSET[1]
+        ));
     }
     std::fs::write(&out, csv).expect("write the demo");
     eprintln!("wrote {out}");

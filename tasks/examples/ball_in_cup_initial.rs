@@ -15,14 +15,23 @@ fn d_for(path: &str, weights: &[f64]) -> Result<(f64, bool), Box<dyn std::error:
     let l = Experiment::load(path.as_ref(), &set)?;
     let mut learner = l.experiment.build(&l.context)?;
     let r = learner.step()?;
-    Ok((r.measurement["d_mm"].as_f64().unwrap_or(f64::NAN), r.measurement["caught"] == true))
+    Ok((
+        r.measurement["d_mm"].as_f64().unwrap_or(f64::NAN),
+        r.measurement["caught"] == true,
+    ))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();
-    let path = a.first().ok_or("usage: CONFIG TARGET_MM C_LOW C_HIGH")?.clone();
+    let path = a
+        .first()
+        .ok_or("usage: CONFIG TARGET_MM C_LOW C_HIGH")?
+        .clone();
     let target: f64 = a.get(1).map_or(Ok(80.0), |s| s.parse())?;
-    let (mut lo, mut hi): (f64, f64) = (a.get(2).map_or(Ok(0.9), |s| s.parse())?, a.get(3).map_or(Ok(1.1), |s| s.parse())?);
+    let (mut lo, mut hi): (f64, f64) = (
+        a.get(2).map_or(Ok(0.9), |s| s.parse())?,
+        a.get(3).map_or(Ok(1.1), |s| s.parse())?,
+    );
     let l = Experiment::load(path.as_ref(), &[])?;
     let learner = l.experiment.build(&l.context)?;
     let theta0: Vec<f64> = learner.theta().iter().copied().collect();

@@ -10,7 +10,10 @@
 use std::path::PathBuf;
 
 use psearch_core::error::check;
-use psearch_core::{BuildContext, Error, Outcome, PolicyRepresentation, Result, Rewards, Task, TaskConfig, Trajectory};
+use psearch_core::{
+    BuildContext, Error, Outcome, PolicyRepresentation, Result, Rewards, Task, TaskConfig,
+    Trajectory,
+};
 use serde::{Deserialize, Serialize};
 
 /// The goal trajectory g_i, the same for every dimension.
@@ -39,7 +42,10 @@ fn d_amplitude() -> f64 {
 
 impl Default for Target {
     fn default() -> Self {
-        Target::Sine { divisor: d_divisor(), amplitude: d_amplitude() }
+        Target::Sine {
+            divisor: d_divisor(),
+            amplitude: d_amplitude(),
+        }
     }
 }
 
@@ -53,8 +59,16 @@ pub struct TrajectoryFitConfig {
 
 #[typetag::serde(name = "trajectory-fit")]
 impl TaskConfig for TrajectoryFitConfig {
-    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext) -> Result<Box<dyn Task>> {
-        Ok(Box::new(TrajectoryFit::new(&self.target, policy.steps(), ctx)?))
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        ctx: &BuildContext,
+    ) -> Result<Box<dyn Task>> {
+        Ok(Box::new(TrajectoryFit::new(
+            &self.target,
+            policy.steps(),
+            ctx,
+        )?))
     }
 }
 
@@ -70,7 +84,9 @@ impl TrajectoryFit {
             Target::Sine { divisor, amplitude } => {
                 let divisor = check::positive("target.divisor", *divisor)?;
                 let amplitude = check::finite("target.amplitude", *amplitude)?;
-                (1..=steps).map(|i| amplitude * (i as f64 / divisor).sin()).collect()
+                (1..=steps)
+                    .map(|i| amplitude * (i as f64 / divisor).sin())
+                    .collect()
             }
             Target::Values { values } => values.clone(),
             Target::File { path } => {
@@ -82,7 +98,14 @@ impl TrajectoryFit {
                     .enumerate()
                     .map(|(i, l)| {
                         l.parse::<f64>().map_err(|_| {
-                            Error::param("target.path", format!("{}: line {}: `{l}` is not a number", path.display(), i + 1))
+                            Error::param(
+                                "target.path",
+                                format!(
+                                    "{}: line {}: `{l}` is not a number",
+                                    path.display(),
+                                    i + 1
+                                ),
+                            )
                         })
                     })
                     .collect::<Result<_>>()?
@@ -92,7 +115,10 @@ impl TrajectoryFit {
         for v in &values {
             check::finite("target", *v)?;
         }
-        Ok(TrajectoryFit { rewards: vec![0.0; steps], target: values })
+        Ok(TrajectoryFit {
+            rewards: vec![0.0; steps],
+            target: values,
+        })
     }
 
     pub fn target(&self) -> &[f64] {
@@ -104,7 +130,11 @@ impl Task for TrajectoryFit {
     fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome> {
         let n = self.target.len();
         if trajectory.steps() != n {
-            return Err(Error::Dimension { what: "trajectory-fit samples".into(), expected: n, got: trajectory.steps() });
+            return Err(Error::Dimension {
+                what: "trajectory-fit samples".into(),
+                expected: n,
+                got: trajectory.steps(),
+            });
         }
         let scale = 1.0 / n as f64;
         for i in 0..n {
@@ -112,7 +142,9 @@ impl Task for TrajectoryFit {
             for d in 0..trajectory.dims() {
                 let x = trajectory.positions[(i, d)];
                 if !x.is_finite() {
-                    return Err(Error::Task(format!("rollout {rollout}: position {x} at sample {i}, dimension {d}")));
+                    return Err(Error::Task(format!(
+                        "rollout {rollout}: position {x} at sample {i}, dimension {d}"
+                    )));
                 }
                 sq += (self.target[i] - x).powi(2);
             }
@@ -136,10 +168,13 @@ mod tests {
     fn initial_policy_return_is_the_benchmarks_0_59180() {
         // trajectory-fit.md: zero weights, no exploration, return 0.59180 to 5 digits.
         let p = Ijspeert::new(&IjspeertConfig::default(), &BuildContext::default()).unwrap();
-        let mut task = TrajectoryFit::new(&Target::default(), p.steps(), &BuildContext::default()).unwrap();
+        let mut task =
+            TrajectoryFit::new(&Target::default(), p.steps(), &BuildContext::default()).unwrap();
         let tr = p.rollout(&DVector::zeros(10)).unwrap();
         let out = task.execute(&tr, 0).unwrap();
-        let Rewards::Linear(r) = out.rewards else { panic!("linear rewards") };
+        let Rewards::Linear(r) = out.rewards else {
+            panic!("linear rewards")
+        };
         let ret: f64 = r.iter().sum();
         assert!((ret - 0.59180).abs() < 5e-6, "return {ret}");
     }
@@ -147,16 +182,32 @@ mod tests {
     #[test]
     fn perfect_fit_scores_one_and_mismatches_are_errors() {
         let ctx = BuildContext::default();
-        let mut task = TrajectoryFit::new(&Target::Values { values: vec![0.5, -0.5] }, 2, &ctx).unwrap();
+        let mut task = TrajectoryFit::new(
+            &Target::Values {
+                values: vec![0.5, -0.5],
+            },
+            2,
+            &ctx,
+        )
+        .unwrap();
         let mut tr = Trajectory::zeros(2, 1, 0.1);
         tr.positions[(0, 0)] = 0.5;
         tr.positions[(1, 0)] = -0.5;
-        let Rewards::Linear(r) = task.execute(&tr, 0).unwrap().rewards else { panic!() };
+        let Rewards::Linear(r) = task.execute(&tr, 0).unwrap().rewards else {
+            panic!()
+        };
         assert_eq!(r.iter().sum::<f64>(), 1.0);
         assert!(task.execute(&Trajectory::zeros(3, 1, 0.1), 0).is_err());
         tr.positions[(1, 0)] = f64::NAN;
-        assert!(task.execute(&tr, 4).unwrap_err().to_string().contains("rollout 4"));
-        let e = TrajectoryFit::new(&Target::Values { values: vec![0.5] }, 2, &ctx).unwrap_err().to_string();
+        assert!(
+            task.execute(&tr, 4)
+                .unwrap_err()
+                .to_string()
+                .contains("rollout 4")
+        );
+        let e = TrajectoryFit::new(&Target::Values { values: vec![0.5] }, 2, &ctx)
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("target"), "{e}");
     }
 }

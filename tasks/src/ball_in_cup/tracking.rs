@@ -77,7 +77,10 @@ impl<'a> Reference<'a> {
         // Every value must be finite. Far-off targets are fine (the robot
         // runs into its limits and the tracking error saturates), but the
         // start is where the robot stands and must be sensible.
-        for (name, m) in [("position", &traj.positions), ("velocity", &traj.velocities)] {
+        for (name, m) in [
+            ("position", &traj.positions),
+            ("velocity", &traj.velocities),
+        ] {
             for d in 0..2 {
                 for t in 0..steps {
                     let v = m[(t, d)];
@@ -93,7 +96,10 @@ impl<'a> Reference<'a> {
         }
         let v0 = V2::new(traj.velocities[(0, 0)], traj.velocities[(0, 1)]);
         let start = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]) - v0 * traj.dt;
-        if !start.iter().all(|x| x.is_finite() && x.abs() <= START_BOUND) {
+        if !start
+            .iter()
+            .all(|x| x.is_finite() && x.abs() <= START_BOUND)
+        {
             return Err(Error::Task(format!(
                 "ball-in-cup: the trajectory starts at ({}, {}) m (first sample minus velocity * dt); \
                  the start must be within {START_BOUND:e} m of the origin",
