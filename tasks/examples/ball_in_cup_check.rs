@@ -31,12 +31,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let r = learner.step()?;
         let m = &r.measurement;
         println!(
-            "{path}: d = {:.2} mm, t_c = {:.3} s, caught {}, dev {:.2} mm, limits {}",
+            "{path}: d = {:.2} mm, t_c = {:.3} s, caught {}, dev {:.2} mm, limits {}, contacts {}, snaps {}",
             m["d_mm"].as_f64().unwrap_or(f64::NAN),
             m["t_c"].as_f64().unwrap_or(f64::NAN),
             m["caught"],
             m["max_tracking_deviation_mm"].as_f64().unwrap_or(f64::NAN),
             m["limits_hit"],
+            m["contacts"],
+            m["string_snaps"],
         );
         if runs > 0 {
             let mut at = Vec::new();

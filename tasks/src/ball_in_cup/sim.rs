@@ -41,10 +41,11 @@ const TIME_TOL: f64 = 1e-12;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
     Slack,
-    /// Taut, with the ball at angle `phi` from straight down (positive
-    /// towards +x) and angular rate `omega` about the knot.
+    /// Taut, with the ball in the unit direction `u` from the knot and
+    /// angular rate `omega` about it (positive: counter-clockwise in x-z,
+    /// i.e. from straight down towards +x).
     Taut {
-        phi: f64,
+        u: V2,
         omega: f64,
     },
 }
@@ -211,6 +212,12 @@ impl Summary {
     }
 }
 
+/// u rotated by +90 degrees in x-z: the direction of increasing angle.
+#[inline]
+fn perp(u: V2) -> V2 {
+    V2::new(-u.y, u.x)
+}
+
 fn arr(v: V2) -> [f64; 2] {
     [v.x, v.y]
 }
@@ -322,13 +329,14 @@ impl Simulator {
         let mut now = reference.at(0.0);
         for k in 0..periods {
             let t = k as f64 * period;
-            let dev = (tracker.p - now.p).norm();
+            // Squared here, rooted at the end.
+            let dev = (tracker.p - now.p).norm_squared();
             if dev > max_dev {
                 max_dev = dev;
                 max_dev_t = t;
             }
-            peak_v = peak_v.max(now.v.norm());
-            peak_a = peak_a.max(now.a.norm());
+            peak_v = peak_v.max(now.v.norm_squared());
+            peak_a = peak_a.max(now.a.norm_squared());
             run.obs.sample(&Sample {
                 t,
                 commanded: now.p,
@@ -381,12 +389,12 @@ impl Simulator {
             end_time: end_t,
             ball_final: arr(run.ball.p),
             cup_final: arr(run.cup.p),
-            max_tracking_deviation: max_dev,
+            max_tracking_deviation: max_dev.sqrt(),
             max_tracking_deviation_time: max_dev_t,
             velocity_limited_time: v_lim as f64 * period,
             acceleration_limited_time: a_lim as f64 * period,
-            peak_commanded_speed: peak_v,
-            peak_commanded_acceleration: peak_a,
+            peak_commanded_speed: peak_v.sqrt(),
+            peak_commanded_acceleration: peak_a.sqrt(),
             contacts: run.contacts,
             string_snaps: run.snaps,
             max_string_excess: run.max_excess,
@@ -400,7 +408,7 @@ impl Simulator {
                 p: knot + V2::new(0.0, -self.reach),
                 v: V2::zeros(),
                 mode: Mode::Taut {
-                    phi: 0.0,
+                    u: V2::new(0.0, -1.0),
                     omega: 0.0,
                 },
             }),
@@ -431,12 +439,11 @@ impl Simulator {
                     mode: Mode::Slack,
                 };
                 if len >= self.reach * (1.0 - 1e-9) {
-                    let phi = r.x.atan2(-r.y);
-                    let ut = V2::new(phi.cos(), phi.sin());
+                    let u = r / len;
                     let rel = v - cup.v;
-                    if rel.dot(&(r / len)) >= -1e-12 {
-                        let omega = rel.dot(&ut) / self.reach;
-                        let candidate = self.taut_ball(cup, phi, omega);
+                    if rel.dot(&u) >= -1e-12 {
+                        let omega = rel.dot(&perp(u)) / self.reach;
+                        let candidate = self.taut_ball(cup, u, omega);
                         if self.tension(&candidate, cup) >= 0.0 {
                             ball = candidate;
                         }
@@ -447,16 +454,13 @@ impl Simulator {
         }
     }
 
-    /// Cartesian state of a taut ball at (phi, omega) about the knot.
+    /// Cartesian state of a taut ball at (u, omega) about the knot.
     #[inline]
-    fn taut_ball(&self, cup: &Cup, phi: f64, omega: f64) -> Ball {
-        let (s, c) = phi.sin_cos();
-        let u = V2::new(s, -c);
-        let ut = V2::new(c, s);
+    fn taut_ball(&self, cup: &Cup, u: V2, omega: f64) -> Ball {
         Ball {
             p: cup.p + self.knot + u * self.reach,
-            v: cup.v + ut * (self.reach * omega),
-            mode: Mode::Taut { phi, omega },
+            v: cup.v + perp(u) * (self.reach * omega),
+            mode: Mode::Taut { u, omega },
         }
     }
 
@@ -474,9 +478,7 @@ impl Simulator {
     fn tension(&self, ball: &Ball, cup: &Cup) -> f64 {
         match ball.mode {
             Mode::Slack => 0.0,
-            Mode::Taut { phi, omega } => {
-                let (s, c) = phi.sin_cos();
-                let u = V2::new(s, -c);
+            Mode::Taut { u, omega } => {
                 let f = self.g + self.drag_acc(ball.v) - cup.a;
                 f.dot(&u) + self.reach * omega * omega
             }
@@ -503,25 +505,25 @@ impl Simulator {
                     mode: Mode::Slack,
                 }
             }
-            Mode::Taut { phi, omega } => {
+            Mode::Taut { u, omega } => {
+                // The pendulum on the moving knot in (u, omega), u the unit
+                // vector knot -> ball: u' = omega perp(u),
+                // omega' = (g + drag - a_knot) . perp(u) / L. The same ODE
+                // as in the angle, without trigonometry; u is renormalized
+                // after the step (its length drifts by O(tau^5)).
                 let l = self.reach;
-                let deriv = |s: f64, ph: f64, om: f64| -> f64 {
-                    let (sn, cs) = ph.sin_cos();
-                    let ut = V2::new(cs, sn);
+                let deriv = |s: f64, u: V2, om: f64| -> (V2, f64) {
+                    let ut = perp(u);
                     let vb = cup.v + cup.a * s + ut * (l * om);
-                    (self.g + self.drag_acc(vb) - cup.a).dot(&ut) / l
+                    (ut * om, (self.g + self.drag_acc(vb) - cup.a).dot(&ut) / l)
                 };
-                let k1p = omega;
-                let k1o = deriv(0.0, phi, omega);
-                let k2p = omega + 0.5 * tau * k1o;
-                let k2o = deriv(0.5 * tau, phi + 0.5 * tau * k1p, k2p);
-                let k3p = omega + 0.5 * tau * k2o;
-                let k3o = deriv(0.5 * tau, phi + 0.5 * tau * k2p, k3p);
-                let k4p = omega + tau * k3o;
-                let k4o = deriv(tau, phi + tau * k3p, k4p);
-                let phi = phi + tau / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p);
+                let (k1u, k1o) = deriv(0.0, u, omega);
+                let (k2u, k2o) = deriv(0.5 * tau, u + k1u * (0.5 * tau), omega + 0.5 * tau * k1o);
+                let (k3u, k3o) = deriv(0.5 * tau, u + k2u * (0.5 * tau), omega + 0.5 * tau * k2o);
+                let (k4u, k4o) = deriv(tau, u + k3u * tau, omega + tau * k3o);
+                let u = u + (k1u + k2u * 2.0 + k3u * 2.0 + k4u) * (tau / 6.0);
                 let omega = omega + tau / 6.0 * (k1o + 2.0 * k2o + 2.0 * k3o + k4o);
-                self.taut_ball(&cup.after(tau), phi, omega)
+                self.taut_ball(&cup.after(tau), u / u.norm(), omega)
             }
         }
     }
@@ -716,8 +718,9 @@ impl Simulator {
         }
         self.constrain(run);
         let rel = run.ball.p - run.cup.p;
-        let dist = rel.norm();
-        if dist < run.closest.distance {
+        let d2 = rel.norm_squared();
+        if d2 < run.closest.distance * run.closest.distance {
+            let dist = d2.sqrt();
             run.closest = Approach {
                 t: run.t,
                 distance: dist,
@@ -772,10 +775,8 @@ impl Simulator {
             };
         }
         let v = ball.v - n * vr.max(0.0);
-        let phi = r.x.atan2(-r.y);
-        let ut = V2::new(phi.cos(), phi.sin());
-        let omega = (v - cup.v).dot(&ut) / self.reach;
-        let taut = self.taut_ball(cup, phi, omega);
+        let omega = (v - cup.v).dot(&perp(n)) / self.reach;
+        let taut = self.taut_ball(cup, n, omega);
         if vr >= 0.0 && self.tension(&taut, cup) >= 0.0 {
             taut
         } else {

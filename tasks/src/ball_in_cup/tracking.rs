@@ -241,16 +241,16 @@ impl Tracker {
         let mut a = saturate(mid_acc, ERROR_CAP * self.kp)
             + saturate(now.p - self.p, ERROR_CAP) * self.kp
             + saturate(now.v - self.v, ERROR_CAP) * self.kd;
-        let n = a.norm();
-        if n > self.a_max {
-            a *= self.a_max / n;
+        let n2 = a.norm_squared();
+        if n2 > self.a_max * self.a_max {
+            a *= self.a_max / n2.sqrt();
             flags.acceleration = true;
         }
         let v_next = self.v + a * period;
-        let s = v_next.norm();
-        if s > self.v_max {
+        let s2 = v_next.norm_squared();
+        if s2 > self.v_max * self.v_max {
             flags.velocity = true;
-            let capped = v_next * (self.v_max / s);
+            let capped = v_next * (self.v_max / s2.sqrt());
             a = (capped - self.v) / period;
             let n = a.norm();
             if n > self.a_max {
