@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use psearch_core::{Experiment, PolicyRepresentation, Task, nalgebra::DVector};
+use psearch_core::{Experiment, nalgebra::DVector};
 use psearch_explorers as _;
 use psearch_policies as _;
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
