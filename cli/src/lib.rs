@@ -14,6 +14,7 @@ pub use psearch_tasks as tasks;
 
 pub mod output;
 pub mod plot;
+pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
