@@ -17,7 +17,9 @@ use plotters::prelude::*;
 use psearch_core::config::LoadedExperiment;
 use psearch_core::nalgebra::DVector;
 use psearch_core::{Error, Result};
-use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig, EventKind, Measurement, Params, Recording};
+use psearch_tasks::ball_in_cup::{
+    BallInCup, BallInCupConfig, EventKind, Measurement, Params, Recording, ScoredBy,
+};
 
 use crate::output::write_atomic;
 
@@ -93,14 +95,19 @@ fn verdict(m: &Measurement) -> String {
         if m.caught { "caught" } else { "missed" },
         m.d_mm,
         m.t_c,
-        if m.limits_hit { " (robot limits hit)" } else { "" }
+        if m.limits_hit {
+            " (robot limits hit)"
+        } else {
+            ""
+        }
     )
 }
 
 /// The time series as CSV: one row per control period, with the events that
 /// happened since the previous row (`kind@time`, exact times, `;`-separated).
 pub fn write_ball_in_cup_csv(rec: &Recording, path: &Path) -> Result<()> {
-    let mut out = String::from("t,commanded_x,commanded_z,cup_x,cup_z,ball_x,ball_z,string,events\n");
+    let mut out =
+        String::from("t,commanded_x,commanded_z,cup_x,cup_z,ball_x,ball_z,string,events\n");
     let mut next_event = 0;
     for (i, s) in rec.samples.iter().enumerate() {
         let last = i + 1 == rec.samples.len();
@@ -157,17 +164,35 @@ fn circle(x: f64, z: f64, r: f64) -> Vec<(f64, f64)> {
 
 /// Draws one rollout: commanded and executed cup paths, the ball's path,
 /// the cup, string and ball at a few instants and at t_c.
-pub fn render_ball_in_cup(rec: &Recording, m: &Measurement, params: &Params, title: &str, path: &Path) -> Result<()> {
+pub fn render_ball_in_cup(
+    rec: &Recording,
+    m: &Measurement,
+    params: &Params,
+    title: &str,
+    path: &Path,
+) -> Result<()> {
     if !crate::plot::register_font() {
-        return Err(plot_error(path, "the shipped font cli/assets/DejaVuSans.ttf does not parse"));
+        return Err(plot_error(
+            path,
+            "the shipped font cli/assets/DejaVuSans.ttf does not parse",
+        ));
     }
     if rec.samples.is_empty() {
         return Err(plot_error(path, "the recording has no samples"));
     }
     // Bounds of everything drawn, then equal scales on both axes.
-    let (mut x0, mut x1, mut z0, mut z1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut z0, mut z1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for s in &rec.samples {
-        for (x, z) in [(s.commanded.x, s.commanded.y), (s.cup.x, s.cup.y), (s.ball.x, s.ball.y)] {
+        for (x, z) in [
+            (s.commanded.x, s.commanded.y),
+            (s.cup.x, s.cup.y),
+            (s.ball.x, s.ball.y),
+        ] {
             x0 = x0.min(x);
             x1 = x1.max(x);
             z0 = z0.min(z);
@@ -208,24 +233,39 @@ pub fn render_ball_in_cup(rec: &Recording, m: &Measurement, params: &Params, tit
     let err = |e| plot_error(path, e);
 
     chart
-        .draw_series(LineSeries::new(rec.samples.iter().map(|s| (s.commanded.x, s.commanded.y)), grey.stroke_width(1)))
+        .draw_series(LineSeries::new(
+            rec.samples.iter().map(|s| (s.commanded.x, s.commanded.y)),
+            grey.stroke_width(1),
+        ))
         .map_err(err)?
         .label("commanded cup (rim centre)")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], grey.stroke_width(2)));
     chart
-        .draw_series(LineSeries::new(rec.samples.iter().map(|s| (s.cup.x, s.cup.y)), cup_color.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            rec.samples.iter().map(|s| (s.cup.x, s.cup.y)),
+            cup_color.stroke_width(2),
+        ))
         .map_err(err)?
         .label("executed cup")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], cup_color.stroke_width(3)));
+        .legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 22, y)], cup_color.stroke_width(3))
+        });
     chart
-        .draw_series(LineSeries::new(rec.samples.iter().map(|s| (s.ball.x, s.ball.y)), ball_color.mix(0.7).stroke_width(1)))
+        .draw_series(LineSeries::new(
+            rec.samples.iter().map(|s| (s.ball.x, s.ball.y)),
+            ball_color.mix(0.7).stroke_width(1),
+        ))
         .map_err(err)?
         .label("ball centre")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], ball_color.stroke_width(2)));
+        .legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 22, y)], ball_color.stroke_width(2))
+        });
 
     // Snapshots: evenly spaced instants, then the one nearest t_c.
     let n = rec.samples.len();
-    let mut picks: Vec<usize> = (0..SNAPSHOTS).map(|i| i * (n - 1) / SNAPSHOTS.max(1)).collect();
+    let mut picks: Vec<usize> = (0..SNAPSHOTS)
+        .map(|i| i * (n - 1) / SNAPSHOTS.max(1))
+        .collect();
     let tc_index = rec
         .samples
         .iter()
@@ -237,11 +277,22 @@ pub fn render_ball_in_cup(rec: &Recording, m: &Measurement, params: &Params, tit
     for (k, &i) in picks.iter().enumerate() {
         let s = &rec.samples[i];
         let at_tc = k == picks.len() - 1;
-        let alpha = if at_tc { 1.0 } else { 0.25 + 0.5 * k as f64 / SNAPSHOTS as f64 };
+        let alpha = if at_tc {
+            1.0
+        } else {
+            0.25 + 0.5 * k as f64 / SNAPSHOTS as f64
+        };
         let knot = (s.cup.x, s.cup.y + knot_dz);
-        let string_style = if s.taut { BLACK.mix(alpha).stroke_width(1) } else { grey.mix(alpha).stroke_width(1) };
+        let string_style = if s.taut {
+            BLACK.mix(alpha).stroke_width(1)
+        } else {
+            grey.mix(alpha).stroke_width(1)
+        };
         chart
-            .draw_series(std::iter::once(PathElement::new(vec![knot, (s.ball.x, s.ball.y)], string_style)))
+            .draw_series(std::iter::once(PathElement::new(
+                vec![knot, (s.ball.x, s.ball.y)],
+                string_style,
+            )))
             .map_err(err)?;
         chart
             .draw_series(std::iter::once(PathElement::new(
@@ -250,10 +301,16 @@ pub fn render_ball_in_cup(rec: &Recording, m: &Measurement, params: &Params, tit
             )))
             .map_err(err)?;
         chart
-            .draw_series(std::iter::once(Polygon::new(circle(s.ball.x, s.ball.y, r), ball_color.mix(0.35 * alpha).filled())))
+            .draw_series(std::iter::once(Polygon::new(
+                circle(s.ball.x, s.ball.y, r),
+                ball_color.mix(0.35 * alpha).filled(),
+            )))
             .map_err(err)?;
         chart
-            .draw_series(std::iter::once(PathElement::new(circle(s.ball.x, s.ball.y, r), ball_color.mix(alpha).stroke_width(1))))
+            .draw_series(std::iter::once(PathElement::new(
+                circle(s.ball.x, s.ball.y, r),
+                ball_color.mix(alpha).stroke_width(1),
+            )))
             .map_err(err)?;
         if !at_tc {
             chart
@@ -270,12 +327,27 @@ pub fn render_ball_in_cup(rec: &Recording, m: &Measurement, params: &Params, tit
     let (bx, bz) = (m.ball_at_tc[0], m.ball_at_tc[1]);
     let (rx, rz) = (m.cup_at_tc[0], m.cup_at_tc[1]);
     chart
-        .draw_series(std::iter::once(PathElement::new(vec![(rx, rz), (bx, bz)], RGBColor(255, 127, 14).stroke_width(2))))
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(rx, rz), (bx, bz)],
+            RGBColor(255, 127, 14).stroke_width(2),
+        )))
         .map_err(err)?;
     chart
-        .draw_series(std::iter::once(Cross::new((bx, bz), 7, RGBColor(255, 127, 14).stroke_width(2))))
+        .draw_series(std::iter::once(Cross::new(
+            (bx, bz),
+            7,
+            RGBColor(255, 127, 14).stroke_width(2),
+        )))
         .map_err(err)?
-        .label(format!("t_c = {:.3} s, d = {:+.1} mm ({:?})", m.t_c, m.d_mm, m.scored_by).to_lowercase())
+        .label(format!(
+            "t_c = {:.3} s, d = {:+.1} mm ({})",
+            m.t_c,
+            m.d_mm,
+            match m.scored_by {
+                ScoredBy::RimCrossing => "ball down through the rim height",
+                ScoredBy::ClosestApproach => "closest approach: never came down",
+            }
+        ))
         .legend(|(x, y)| Cross::new((x + 11, y), 6, RGBColor(255, 127, 14).stroke_width(2)));
     if let Some(t) = m.catch_time {
         chart
@@ -306,24 +378,47 @@ mod tests {
     fn renders_the_shipped_initial_policy() {
         crate::link_components();
         let dir = tempfile::tempdir().unwrap();
+        // PSEARCH_RENDER_DIR=DIR keeps the pictures for a look.
+        let keep = std::env::var_os("PSEARCH_RENDER_DIR").map(std::path::PathBuf::from);
+        let out = keep.as_deref().unwrap_or(dir.path());
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
         let loaded = Experiment::load(&config, &[]).unwrap();
-        let (svg, csv) = (dir.path().join("far.svg"), dir.path().join("far.csv"));
+        let (svg, csv) = (out.join("far.svg"), out.join("far.csv"));
         let m = render_experiment(&loaded, None, &svg, &csv).unwrap();
         assert!((m.d_mm - 80.0).abs() < 0.5, "d = {}", m.d_mm);
         let text = std::fs::read_to_string(&svg).unwrap();
         assert!(text.starts_with("<svg") && text.contains("t_c = ") && text.contains("<polygon"));
         let table = std::fs::read_to_string(&csv).unwrap();
         let mut lines = table.lines();
-        assert_eq!(lines.next(), Some("t,commanded_x,commanded_z,cup_x,cup_z,ball_x,ball_z,string,events"));
+        assert_eq!(
+            lines.next(),
+            Some("t,commanded_x,commanded_z,cup_x,cup_z,ball_x,ball_z,string,events")
+        );
         let rows: Vec<&str> = lines.collect();
         assert_eq!(rows.len(), 4001, "4 s at 1 kHz, both ends");
-        assert!(rows.iter().any(|r| r.contains("rim-down@")), "the miss is marked");
+        assert!(
+            rows.iter().any(|r| r.contains("rim-down@")),
+            "the miss is marked"
+        );
         assert!(rows.iter().all(|r| r.split(',').count() == 9));
+        let short =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/short.toml");
+        let loaded = Experiment::load(&short, &[]).unwrap();
+        let m = render_experiment(
+            &loaded,
+            None,
+            &out.join("short.svg"),
+            &out.join("short.csv"),
+        )
+        .unwrap();
+        assert!((m.d_mm + 80.0).abs() < 0.5, "d = {}", m.d_mm);
         // A trajectory-fit experiment is refused by name.
-        let fig3 = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3/correlated-constant.toml");
+        let fig3 =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3/correlated-constant.toml");
         let loaded = Experiment::load(&fig3, &[]).unwrap();
-        let e = render_experiment(&loaded, None, &svg, &csv).unwrap_err().to_string();
+        let e = render_experiment(&loaded, None, &svg, &csv)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("trajectory-fit"), "{e}");
     }
 }
