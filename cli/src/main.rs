@@ -11,11 +11,7 @@ use psearch::sweep::{SweepOptions, sweep};
 use psearch::{BuildContext, Experiment};
 
 #[derive(Parser)]
-#[command(
-    name = "psearch",
-    version,
-    about = "Episodic policy search for robot trajectory learning"
-)]
+#[command(name = "psearch", version, about = "Episodic policy search for robot trajectory learning")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -85,39 +81,14 @@ fn real_main() -> Result<()> {
     let cli = Cli::parse();
     let progress = std::io::stderr().is_terminal();
     match cli.command {
-        Command::Run {
-            config,
-            out,
-            seed,
-            mut overrides,
-            force,
-            yes,
-            dry_run,
-        } => {
+        Command::Run { config, out, seed, mut overrides, force, yes, dry_run } => {
             if let Some(s) = seed {
                 overrides.push(format!("seed={s}"));
             }
             let mut loaded = Experiment::load(&config, &overrides)?;
-            loaded.context = BuildContext {
-                assume_yes: yes,
-                dry_run,
-                ..loaded.context
-            };
-            let summary = run(
-                &loaded,
-                &RunOptions {
-                    out: out.clone(),
-                    force,
-                    progress,
-                },
-            )
-            .with_context(|| {
-                format!(
-                    "run {} (files so far are in {})",
-                    config.display(),
-                    out.display()
-                )
-            })?;
+            loaded.context = BuildContext { assume_yes: yes, dry_run, ..loaded.context };
+            let summary = run(&loaded, &RunOptions { out: out.clone(), force, progress })
+                .with_context(|| format!("run {} (files so far are in {})", config.display(), out.display()))?;
             println!(
                 "{}: {} rollouts, final return {:.6}, {:.3} s -> {}",
                 summary.name,
@@ -127,45 +98,22 @@ fn real_main() -> Result<()> {
                 out.display()
             );
         }
-        Command::Sweep {
-            configs,
-            seeds,
-            out,
-            overrides,
-            threads,
-        } => {
+        Command::Sweep { configs, seeds, out, overrides, threads } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n)
                     .build_global()
                     .context("--threads")?;
             }
-            let results = sweep(
-                &configs,
-                &SweepOptions {
-                    seeds,
-                    out: out.clone(),
-                    overrides,
-                    progress,
-                },
-            )?;
+            let results = sweep(&configs, &SweepOptions { seeds, out: out.clone(), overrides, progress })?;
             let text = std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default();
             print!("{text}");
             let failed: Vec<String> = results
                 .iter()
-                .flat_map(|r| {
-                    r.failures
-                        .iter()
-                        .map(move |(s, e)| format!("{} seed {s}: {e}", r.name))
-                })
+                .flat_map(|r| r.failures.iter().map(move |(s, e)| format!("{} seed {s}: {e}", r.name)))
                 .collect();
             if !failed.is_empty() {
-                bail!(
-                    "{} run(s) failed (the others are written to {}):\n  {}",
-                    failed.len(),
-                    out.display(),
-                    failed.join("\n  ")
-                );
+                bail!("{} run(s) failed (the others are written to {}):\n  {}", failed.len(), out.display(), failed.join("\n  "));
             }
         }
         Command::Check { configs, overrides } => {

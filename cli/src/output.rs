@@ -34,10 +34,7 @@ impl CsvAppender {
             .open(path)
             .map_err(|e| Error::io(path, e))?;
         writeln!(file, "{header}").map_err(|e| Error::io(path, e))?;
-        Ok(CsvAppender {
-            path: path.to_path_buf(),
-            file,
-        })
+        Ok(CsvAppender { path: path.to_path_buf(), file })
     }
 
     pub fn row(&mut self, line: &str) -> Result<()> {

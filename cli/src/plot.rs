@@ -42,25 +42,11 @@ fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
 }
 
 /// Draws every series into one SVG at `path`.
-pub fn learning_curves(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    series: &[Series<'_>],
-) -> Result<()> {
+pub fn learning_curves(path: &Path, title: &str, y_label: &str, series: &[Series<'_>]) -> Result<()> {
     if !register_font() {
-        return Err(plot_error(
-            path,
-            "the shipped font cli/assets/DejaVuSans.ttf does not parse",
-        ));
+        return Err(plot_error(path, "the shipped font cli/assets/DejaVuSans.ttf does not parse"));
     }
-    let xmax = series
-        .iter()
-        .map(|s| s.curve.len())
-        .max()
-        .unwrap_or(1)
-        .max(2)
-        - 1;
+    let xmax = series.iter().map(|s| s.curve.len()).max().unwrap_or(1).max(2) - 1;
     let (mut ymin, mut ymax) = (f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
         for p in s.curve {
@@ -93,23 +79,11 @@ pub fn learning_curves(
         .map_err(|e| plot_error(path, e))?;
     for (i, s) in series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
-        let upper = s
-            .curve
-            .iter()
-            .enumerate()
-            .map(|(k, p)| (k as f64, p.max.min(p.mean + p.std)));
-        let lower = s
-            .curve
-            .iter()
-            .enumerate()
-            .rev()
-            .map(|(k, p)| (k as f64, p.min.max(p.mean - p.std)));
+        let upper = s.curve.iter().enumerate().map(|(k, p)| (k as f64, p.max.min(p.mean + p.std)));
+        let lower = s.curve.iter().enumerate().rev().map(|(k, p)| (k as f64, p.min.max(p.mean - p.std)));
         let band: Vec<(f64, f64)> = upper.chain(lower).collect();
         chart
-            .draw_series(std::iter::once(Polygon::new(
-                band,
-                color.mix(0.18).filled(),
-            )))
+            .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18).filled())))
             .map_err(|e| plot_error(path, e))?;
         chart
             .draw_series(LineSeries::new(
@@ -118,9 +92,7 @@ pub fn learning_curves(
             ))
             .map_err(|e| plot_error(path, e))?
             .label(s.name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
-            });
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3)));
     }
     chart
         .configure_series_labels()

@@ -40,13 +40,7 @@ pub struct Summary {
 }
 
 impl Summary {
-    pub fn new(
-        name: &str,
-        seed: u64,
-        learner: &Learner,
-        wall_seconds: f64,
-        error: Option<&Error>,
-    ) -> Self {
+    pub fn new(name: &str, seed: u64, learner: &Learner, wall_seconds: f64, error: Option<&Error>) -> Self {
         let record = learner.record();
         Summary {
             name: name.to_string(),
@@ -58,11 +52,7 @@ impl Summary {
             best_return: record.returns.iter().copied().reduce(f64::max),
             stop: record.stop,
             success_at: record.success_at,
-            successes: record
-                .successes
-                .iter()
-                .filter(|s| **s == Some(true))
-                .count(),
+            successes: record.successes.iter().filter(|s| **s == Some(true)).count(),
             wall_seconds,
             final_theta: record.final_theta.iter().copied().collect(),
             psearch_version: env!("CARGO_PKG_VERSION"),
@@ -72,10 +62,7 @@ impl Summary {
 
 /// Runs a loaded experiment to the end, or to its first error. The learner
 /// comes back either way, holding every rollout made.
-pub fn execute(
-    learner: &mut Learner,
-    mut observe: impl FnMut(&Rollout) -> Result<()>,
-) -> Result<RunRecord> {
+pub fn execute(learner: &mut Learner, mut observe: impl FnMut(&Rollout) -> Result<()>) -> Result<RunRecord> {
     while !learner.is_done() {
         let r = learner.step()?;
         observe(r)?;
@@ -125,10 +112,7 @@ pub fn run(loaded: &LoadedExperiment, opts: &RunOptions) -> Result<Summary> {
             &out.join("curve.svg"),
             &format!("{name} (seed {})", exp.seed),
             "return",
-            &[Series {
-                name: &name,
-                curve: &curve,
-            }],
+            &[Series { name: &name, curve: &curve }],
         )?;
     }
     result.map(|_| summary)
@@ -145,9 +129,7 @@ pub fn progress_bar(enabled: bool, len: u64, label: &str) -> ProgressBar {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(len);
-    if let Ok(style) =
-        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
-    {
+    if let Ok(style) = ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}") {
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_prefix(label.to_string());

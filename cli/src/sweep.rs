@@ -44,9 +44,7 @@ impl ConfigResult {
 
     /// Whether the task reports success flags.
     pub fn has_success(&self) -> bool {
-        self.runs
-            .iter()
-            .any(|(_, r)| r.successes.iter().any(Option::is_some))
+        self.runs.iter().any(|(_, r)| r.successes.iter().any(Option::is_some))
     }
 }
 
@@ -73,9 +71,7 @@ pub fn load_all(configs: &[PathBuf], overrides: &[String]) -> Result<Vec<LoadedE
 
 /// Runs every (config, seed) job.
 pub fn run_all(loaded: &[LoadedExperiment], seeds: u64, progress: bool) -> Vec<ConfigResult> {
-    let jobs: Vec<(usize, u64)> = (0..loaded.len())
-        .flat_map(|c| (0..seeds).map(move |s| (c, s)))
-        .collect();
+    let jobs: Vec<(usize, u64)> = (0..loaded.len()).flat_map(|c| (0..seeds).map(move |s| (c, s))).collect();
     let bar = progress_bar(progress, jobs.len() as u64, "sweep");
     let outcomes: Vec<(usize, u64, Result<RunRecord>)> = jobs
         .par_iter()
@@ -92,11 +88,7 @@ pub fn run_all(loaded: &[LoadedExperiment], seeds: u64, progress: bool) -> Vec<C
     bar.finish_and_clear();
     let mut results: Vec<ConfigResult> = loaded
         .iter()
-        .map(|l| ConfigResult {
-            name: l.name(),
-            runs: Vec::new(),
-            failures: Vec::new(),
-        })
+        .map(|l| ConfigResult { name: l.name(), runs: Vec::new(), failures: Vec::new() })
         .collect();
     for (c, seed, r) in outcomes {
         match r {
@@ -151,18 +143,10 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
         }
         write_atomic(&dir.join("runs.csv"), runs)?;
 
-        let finals: Vec<f64> = r
-            .runs
-            .iter()
-            .filter_map(|(_, rec)| rec.returns.last().copied())
-            .collect();
+        let finals: Vec<f64> = r.runs.iter().filter_map(|(_, rec)| rec.returns.last().copied()).collect();
         let fin = (!finals.is_empty()).then(|| spread(&finals));
         let means: Vec<f64> = curve.iter().map(|p| p.mean).collect();
-        let reach = |level: f64| {
-            first_reaching(&means, level)
-                .map(|k| k.to_string())
-                .unwrap_or_default()
-        };
+        let reach = |level: f64| first_reaching(&means, level).map(|k| k.to_string()).unwrap_or_default();
         let _ = write!(
             summary,
             "{},{},{},{},{},{}",
@@ -174,16 +158,8 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
             reach(0.95)
         );
         if any_success {
-            let at: Vec<f64> = r
-                .runs
-                .iter()
-                .filter_map(|(_, rec)| rec.success_at.map(|k| k as f64))
-                .collect();
-            let rate = if r.runs.is_empty() {
-                None
-            } else {
-                Some(at.len() as f64 / r.runs.len() as f64)
-            };
+            let at: Vec<f64> = r.runs.iter().filter_map(|(_, rec)| rec.success_at.map(|k| k as f64)).collect();
+            let rate = if r.runs.is_empty() { None } else { Some(at.len() as f64 / r.runs.len() as f64) };
             let _ = write!(
                 summary,
                 ",{},{},{},{}",
@@ -197,14 +173,6 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
         curves.push((r.name.clone(), curve));
     }
     write_atomic(&out.join("summary.csv"), summary)?;
-    let series: Vec<Series<'_>> = curves
-        .iter()
-        .map(|(n, c)| Series { name: n, curve: c })
-        .collect();
-    learning_curves(
-        &out.join("comparison.svg"),
-        "mean return over seeds (band: +/- 1 std)",
-        "return",
-        &series,
-    )
+    let series: Vec<Series<'_>> = curves.iter().map(|(n, c)| Series { name: n, curve: c }).collect();
+    learning_curves(&out.join("comparison.svg"), "mean return over seeds (band: +/- 1 std)", "return", &series)
 }
