@@ -52,6 +52,16 @@ impl Rewards {
                     acc += r[t];
                     q[t] = acc.ln();
                 }
+                if acc.is_infinite() {
+                    // Finite rewards whose sum overflows: sum them relative
+                    // to the largest, so Q_t stays finite in log space.
+                    let max = r.iter().copied().fold(0.0, f64::max);
+                    let mut acc = 0.0;
+                    for t in (0..r.len()).rev() {
+                        acc += r[t] / max;
+                        q[t] = acc.ln() + max.ln();
+                    }
+                }
                 Ok(q)
             }
             Rewards::Log(lr) => {
@@ -81,9 +91,13 @@ pub fn log_add_exp(a: f64, b: f64) -> f64 {
     hi + (lo - hi).exp().ln_1p()
 }
 
-/// log sum_i exp(v_i).
-pub fn log_sum_exp(values: impl IntoIterator<Item = f64>) -> f64 {
-    values.into_iter().fold(f64::NEG_INFINITY, log_add_exp)
+/// log sum_i exp(v_i), shifted by the maximum so nothing under- or overflows.
+pub fn log_sum_exp(values: &[f64]) -> f64 {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if max == f64::NEG_INFINITY {
+        return max;
+    }
+    max + values.iter().map(|v| (v - max).exp()).sum::<f64>().ln()
 }
 
 /// exp(v_i - max v): weights proportional to exp(v_i), largest 1. All zero
@@ -168,7 +182,7 @@ impl Rollout {
             });
         }
         let log_q = outcome.rewards.log_q(index)?;
-        let log_sum_q = log_sum_exp(log_q.iter().copied());
+        let log_sum_q = log_sum_exp(&log_q);
         Ok(Rollout {
             index,
             theta,
@@ -206,18 +220,6 @@ impl Rollout {
     }
 }
 
-/// The `n` best rollouts by return, best first; ties go to the earlier rollout.
-pub fn best<'a>(rollouts: &'a [Rollout], n: usize) -> Vec<&'a Rollout> {
-    let mut sorted: Vec<&Rollout> = rollouts.iter().collect();
-    sorted.sort_by(|a, b| {
-        b.log_return()
-            .total_cmp(&a.log_return())
-            .then(a.index.cmp(&b.index))
-    });
-    sorted.truncate(n);
-    sorted
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -237,18 +239,34 @@ mod tests {
     #[test]
     fn log_rewards_below_double_precision_keep_their_order() {
         // exp(-0.01 d^2) for d = 300 mm and 400 mm: both 0.0 as doubles.
-        let a = Rewards::Log(vec![f64::NEG_INFINITY, -900.0]).log_q(0).unwrap();
-        let b = Rewards::Log(vec![f64::NEG_INFINITY, -1600.0]).log_q(1).unwrap();
+        let a = Rewards::Log(vec![f64::NEG_INFINITY, -900.0])
+            .log_q(0)
+            .unwrap();
+        let b = Rewards::Log(vec![f64::NEG_INFINITY, -1600.0])
+            .log_q(1)
+            .unwrap();
         assert_eq!(a[0], -900.0);
         assert!(a[0] > b[0]);
-        assert_eq!(relative_weights(&[a[0], b[0]]), vec![1.0, (-700.0f64).exp()]);
+        assert_eq!(
+            relative_weights(&[a[0], b[0]]),
+            vec![1.0, (-700.0f64).exp()]
+        );
     }
 
     #[test]
     fn bad_rewards_name_the_rollout_and_step() {
-        let e = Rewards::Linear(vec![1.0, f64::NAN]).log_q(7).unwrap_err().to_string();
-        assert!(e.contains("rollout 7") && e.contains("step 1") && e.contains("NaN"), "{e}");
-        let e = Rewards::Linear(vec![-0.1]).log_q(3).unwrap_err().to_string();
+        let e = Rewards::Linear(vec![1.0, f64::NAN])
+            .log_q(7)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("rollout 7") && e.contains("step 1") && e.contains("NaN"),
+            "{e}"
+        );
+        let e = Rewards::Linear(vec![-0.1])
+            .log_q(3)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rollout 3") && e.contains("-0.1"), "{e}");
         assert!(Rewards::Log(vec![f64::NAN]).log_q(0).is_err());
         assert!(Rewards::Log(vec![f64::INFINITY]).log_q(0).is_err());
