@@ -26,4 +26,5 @@ pub fn link_components() -> usize {
     std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
         ^ std::hint::black_box(tasks::TrajectoryFit::new as fn(&_, usize, &_) -> _) as usize
+        ^ std::hint::black_box(tasks::ball_in_cup::BallInCup::new as fn(&_) -> _) as usize
 }

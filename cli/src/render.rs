@@ -377,10 +377,14 @@ mod tests {
     #[test]
     fn renders_the_shipped_initial_policy() {
         crate::link_components();
-        let dir = tempfile::tempdir().unwrap();
         // PSEARCH_RENDER_DIR=DIR keeps the pictures for a look.
-        let keep = std::env::var_os("PSEARCH_RENDER_DIR").map(std::path::PathBuf::from);
-        let out = keep.as_deref().unwrap_or(dir.path());
+        let out = std::env::var_os("PSEARCH_RENDER_DIR")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| {
+                std::env::temp_dir().join(format!("psearch-render-{}", std::process::id()))
+            });
+        std::fs::create_dir_all(&out).unwrap();
+        let out = out.as_path();
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
         let loaded = Experiment::load(&config, &[]).unwrap();
         let (svg, csv) = (out.join("far.svg"), out.join("far.csv"));
