@@ -683,3 +683,86 @@ fn a_cloned_task_gives_the_same_outcome() {
     assert_eq!(a, b);
     assert_eq!(a.success, Some(true), "the shipped demonstration catches");
 }
+
+#[test]
+fn a_rollout_that_would_take_too_many_steps_is_refused() {
+    let cfg = BallInCupConfig {
+        time_step: 2e-9,
+        ..Default::default()
+    };
+    let e = BallInCup::new(&cfg)
+        .unwrap()
+        .evaluate(&demo())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("steps"), "{e}");
+}
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A random cup motion: a few sines in x and z plus random jerks.
+    fn motion(amps: &[f64], freqs: &[f64], jerks: &[(usize, f64)]) -> Trajectory {
+        let dt = 0.01;
+        let steps = 350;
+        let mut tr = Trajectory::zeros(steps, 2, dt);
+        for j in 0..steps {
+            let t = (j + 1) as f64 * dt;
+            for d in 0..2 {
+                let mut v = 0.0;
+                for k in 0..3 {
+                    v += amps[d * 3 + k] * (2.0 * PI * freqs[d * 3 + k] * t).sin();
+                }
+                tr.positions[(j, d)] = v;
+            }
+        }
+        for &(j, a) in jerks {
+            tr.positions[(j % steps, 0)] += a;
+        }
+        tr
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// Whatever the cup does: no error, the string never stretches, the
+        /// ball never sinks into the cup's walls, and the rewards are one
+        /// finite log-reward at the sample nearest t_c.
+        #[test]
+        fn any_motion_keeps_the_physics_admissible(
+            amps in proptest::collection::vec(-0.3f64..0.3, 6),
+            freqs in proptest::collection::vec(0.2f64..4.0, 6),
+            jerks in proptest::collection::vec((0usize..350, -0.2f64..0.2), 0..4),
+        ) {
+            let cfg = BallInCupConfig::default();
+            let task = BallInCup::new(&cfg).unwrap();
+            let tr = motion(&amps, &freqs, &jerks);
+            let (m, rec) = task.record(&tr).unwrap();
+            let l = reach(&cfg);
+            let p = cfg.validate().unwrap();
+            for s in &rec.samples {
+                let k = knot(&cfg, [s.cup.x, s.cup.y]);
+                let len = ((s.ball.x - k[0]).powi(2) + (s.ball.y - k[1]).powi(2)).sqrt();
+                prop_assert!(len <= l + 1e-9, "string at {} m > {} m at t = {}", len, l, s.t);
+                // Distance from the ball's centre to each wall's centre line
+                // and to the bottom's, against ball radius + half the wall.
+                let (rx, rz) = (s.ball.x - s.cup.x, s.ball.y - s.cup.y);
+                let seg = |ax: f64, az: f64, bx: f64, bz: f64| {
+                    let (dx, dz) = (bx - ax, bz - az);
+                    let u = (((rx - ax) * dx + (rz - az) * dz) / (dx * dx + dz * dz)).clamp(0.0, 1.0);
+                    ((rx - ax - u * dx).powi(2) + (rz - az - u * dz).powi(2)).sqrt()
+                };
+                let (wx, top, bz) = (p.wall_x, -p.wall_half, p.bottom_z);
+                let clearance = seg(-wx, top, -wx, bz).min(seg(wx, top, wx, bz)).min(seg(-wx, bz, wx, bz));
+                prop_assert!(clearance >= p.ball_radius + p.wall_half - 1e-6, "ball in a wall by {} m at t = {}",
+                    p.ball_radius + p.wall_half - clearance, s.t);
+            }
+            prop_assert!(m.d_mm.is_finite() && m.t_c >= 0.0);
+            let out = score::outcome(&m, tr.steps());
+            let Rewards::Log(r) = &out.rewards else { panic!("log rewards") };
+            prop_assert_eq!(r.len(), tr.steps());
+            prop_assert_eq!(r.iter().filter(|v| v.is_finite()).count(), 1);
+            prop_assert_eq!(r[m.reward_sample], log_reward(m.d_mm));
+        }
+    }
+}

@@ -9,7 +9,8 @@
 //! A ball that never comes down through the rim's height (it never got
 //! that high, or it is still above the rim at the end) is scored at its
 //! closest approach: d is the smallest Euclidean distance between the
-//! ball's centre and the rim centre over the whole simulation, signed by
+//! ball's centre and the rim centre over the whole simulation (movement and
+//! settle time, sampled every time step), signed by
 //! the ball's side along the swing direction at that moment (exactly level
 //! counts as too short), and t_c is that moment. The two rules agree where
 //! they meet (a ball that just reaches the rim height).

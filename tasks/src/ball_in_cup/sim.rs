@@ -36,6 +36,11 @@ pub const REST_SPEED: f64 = 0.02;
 const MAX_EVENTS_PER_STEP: usize = 8;
 /// Root-finding tolerance on time, s.
 const TIME_TOL: f64 = 1e-12;
+/// Overshoot of the string's reach below which a slack ball is left alone
+/// (rounding level), m.
+const LENGTH_TOL: f64 = 1e-12;
+/// Most physics steps one rollout may take.
+pub const MAX_STEPS: f64 = 1e8;
 
 /// State of the string.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -294,7 +299,13 @@ impl Simulator {
         let period = par.config.control_period;
         let h = par.h;
         let end = reference.duration() + par.config.settle_time;
-        let periods = ((end / period) - 1e-9).ceil().max(1.0) as usize;
+        let periods = ((end / period) - 1e-9).ceil().max(1.0);
+        if periods * par.substeps as f64 > MAX_STEPS {
+            return Err(Error::Task(format!(
+                "ball-in-cup: {end} s at time_step {h} s would take more than {MAX_STEPS:e} steps"
+            )));
+        }
+        let periods = periods as usize;
 
         let mut tracker = Tracker::new(reference.start(), par);
         let cup0 = Cup {
@@ -638,9 +649,9 @@ impl Simulator {
                 match start.mode {
                     Mode::Slack => {
                         let e1 = self.string_excess(&end, &cup_end);
-                        if e1 > 0.0 {
+                        if e1 > LENGTH_TOL {
                             let e0 = self.string_excess(&start, &cup);
-                            let tau = if e0 >= 0.0 {
+                            let tau = if e0 >= -LENGTH_TOL {
                                 0.0
                             } else {
                                 self.root(&start, &cup, rem, e0, e1, |b, c| {
@@ -745,7 +756,7 @@ impl Simulator {
             let excess = self.string_excess(&run.ball, &cup);
             if excess > 0.0 {
                 run.max_excess = run.max_excess.max(excess);
-                if excess > 1e-9 {
+                if excess > LENGTH_TOL {
                     run.ball = self.snap_taut(&run.ball, &cup);
                 }
             }
