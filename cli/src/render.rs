@@ -345,6 +345,7 @@ pub fn render_ball_in_cup(
             m.d_mm,
             match m.scored_by {
                 ScoredBy::RimCrossing => "ball down through the rim height",
+                ScoredBy::RimContact => "ball hits the rim",
                 ScoredBy::ClosestApproach => "closest approach: never came down",
             }
         ))

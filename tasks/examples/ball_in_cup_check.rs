@@ -51,7 +51,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let ds: Vec<String> = learner
                     .rollouts()
                     .iter()
-                    .step_by(10)
+                    .step_by(
+                        std::env::var("EVERY")
+                            .ok()
+                            .and_then(|s| s.parse().ok())
+                            .unwrap_or(10),
+                    )
                     .map(|r| format!("{:.0}", r.measurement["d_mm"].as_f64().unwrap_or(f64::NAN)))
                     .collect();
                 println!(

@@ -6,6 +6,14 @@
 //! also their Euclidean distance). Positive d: the ball is beyond the cup in
 //! the swing direction (too far); negative: too short.
 //!
+//! If the ball hits the rim first (it touches the cup while its centre is
+//! still above the rim height), that touch is t_c: it is the moment the cup
+//! misses (or, after a bounce inwards, catches) the ball, and d is the
+//! horizontal offset then, between 15 and 57 mm in size for the default
+//! cup and ball. Scoring where the ball comes down after bouncing off the
+//! rim instead (`score_at_rim_contact = false`) makes a near miss look like
+//! a far one.
+//!
 //! A ball that never comes down through the rim's height (it never got
 //! that high, or it is still above the rim at the end) is scored at its
 //! closest approach: d is the smallest Euclidean distance between the
@@ -39,6 +47,7 @@ pub fn log_reward(d_mm: f64) -> f64 {
 #[serde(rename_all = "kebab-case")]
 pub enum ScoredBy {
     RimCrossing,
+    RimContact,
     ClosestApproach,
 }
 
@@ -77,7 +86,11 @@ pub fn measure(s: &Summary, swing: SwingDirection, steps: usize, dt: f64) -> Mea
             c.t,
             c.ball,
             c.cup,
-            ScoredBy::RimCrossing,
+            if c.rim_contact {
+                ScoredBy::RimContact
+            } else {
+                ScoredBy::RimCrossing
+            },
         ),
         None => {
             let a = &s.closest;

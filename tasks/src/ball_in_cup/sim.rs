@@ -163,13 +163,17 @@ impl Observer for Recording {
     }
 }
 
-/// The state at the ball's first downward pass through the rim height.
+/// The state at t_c: the ball's first downward pass through the rim height
+/// or, with `score_at_rim_contact`, its first touch of the cup while its
+/// centre is above the rim height (a hit on the rim), whichever is first.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Crossing {
     pub t: f64,
     pub ball: [f64; 2],
     pub ball_velocity: [f64; 2],
     pub cup: [f64; 2],
+    /// t_c is a hit on the rim (the centre had not come down through it yet).
+    pub rim_contact: bool,
 }
 
 /// The closest the ball's centre came to the rim centre.
@@ -184,7 +188,8 @@ pub struct Approach {
 /// Everything a rollout measured (SI units).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    /// First downward pass of the ball's centre through the rim height.
+    /// t_c: the first downward pass of the ball's centre through the rim
+    /// height (or the first hit on the rim, see [`Crossing`]).
     pub rim_crossing: Option<Crossing>,
     /// Closest approach of the ball's centre to the rim centre.
     pub closest: Approach,
@@ -712,6 +717,18 @@ impl Simulator {
                 }
                 EventKind::Contact => {
                     run.contacts += 1;
+                    if run.first_down.is_none()
+                        && self.params.config.score_at_rim_contact
+                        && at.p.y > cup_at.p.y
+                    {
+                        run.first_down = Some(Crossing {
+                            t: run.t,
+                            ball: arr(at.p),
+                            ball_velocity: arr(at.v),
+                            cup: arr(cup_at.p),
+                            rim_contact: true,
+                        });
+                    }
                     self.collide(&at, &cup_at, self.params.config.wall_restitution)
                 }
                 _ => Ball {
@@ -748,8 +765,12 @@ impl Simulator {
     fn constrain<O: Observer>(&self, run: &mut Run<'_, O>) {
         let cup = run.cup;
         if let Mode::Slack = run.ball.mode {
-            let (s, n) = self.distance(run.ball.p - cup.p);
-            if s < 0.0 {
+            // A ball in a corner touches two segments: push it out of each.
+            for _ in 0..3 {
+                let (s, n) = self.distance(run.ball.p - cup.p);
+                if s >= 0.0 {
+                    break;
+                }
                 run.ball.p -= n * s;
                 run.ball = self.collide(&run.ball, &cup, 0.0);
             }
@@ -863,6 +884,7 @@ impl Simulator {
                 ball: arr(at.p),
                 ball_velocity: arr(at.v),
                 cup: arr(cup_at.p),
+                rim_contact: false,
             });
         }
         if kind == EventKind::Enter {
