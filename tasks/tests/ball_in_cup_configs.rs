@@ -49,7 +49,8 @@ fn shipped_initial_policies_miss_by_80_mm() {
     for path in &all {
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         let target = if name.ends_with("far") { 80.0 } else { -80.0 };
-        let (d, caught) = initial_d(path, &[]);
+        // The fig7 runs explore from rollout 0; evaluate their initial mean.
+        let (d, caught) = initial_d(path, &["evaluate_initial=true".into()]);
         assert!((d - target).abs() < 0.5, "{name}: d = {d} mm");
         assert!(!caught, "{name}");
     }
@@ -78,7 +79,7 @@ fn fig7_configs_follow_the_protocol() {
             path.display()
         );
         assert_eq!(e.stop_after_successes, Some(5));
-        assert!(e.evaluate_initial);
+        assert!(!e.evaluate_initial, "eigen-Lambda must not adapt from an unexplored rollout 0");
         let t = &loaded.table;
         assert_eq!(t["updater"]["type"].as_str(), Some("power"));
         assert_eq!(t["policy"]["kernels"].as_integer(), Some(17));
