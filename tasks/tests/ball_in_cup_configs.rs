@@ -79,7 +79,10 @@ fn fig7_configs_follow_the_protocol() {
             path.display()
         );
         assert_eq!(e.stop_after_successes, Some(5));
-        assert!(!e.evaluate_initial, "eigen-Lambda must not adapt from an unexplored rollout 0");
+        assert!(
+            !e.evaluate_initial,
+            "eigen-Lambda must not adapt from an unexplored rollout 0"
+        );
         let t = &loaded.table;
         assert_eq!(t["updater"]["type"].as_str(), Some("power"));
         assert_eq!(t["policy"]["kernels"].as_integer(), Some(17));
