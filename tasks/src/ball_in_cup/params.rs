@@ -74,12 +74,11 @@ pub struct BallInCupConfig {
     pub settle_time: f64,
     /// `"+x"` or `"-x"`: the direction in which a positive d is "too far".
     pub swing_direction: SwingDirection,
-    /// t_c is also the moment the ball first touches the cup while its
-    /// centre is above the rim height (it hits the rim: the moment the cup
-    /// misses or catches it), when that comes before its centre passes
-    /// down through the rim height. `false`: only the rim-height crossing
-    /// counts, so a ball that bounces off the rim is scored where it comes
-    /// down afterwards.
+    /// `false` (the benchmark's definition): t_c is when the ball's centre
+    /// passes down through the rim height, so a ball that bounces off the
+    /// rim is scored where it comes down afterwards. `true`: t_c is also the
+    /// moment the ball first touches the cup while its centre is above the
+    /// rim height (a hit on the rim), when that comes first.
     pub score_at_rim_contact: bool,
 }
 
@@ -106,7 +105,7 @@ impl Default for BallInCupConfig {
             time_step: 0.001,
             settle_time: 0.5,
             swing_direction: SwingDirection::PlusX,
-            score_at_rim_contact: true,
+            score_at_rim_contact: false,
         }
     }
 }

@@ -6,13 +6,13 @@
 //! also their Euclidean distance). Positive d: the ball is beyond the cup in
 //! the swing direction (too far); negative: too short.
 //!
-//! If the ball hits the rim first (it touches the cup while its centre is
-//! still above the rim height), that touch is t_c: it is the moment the cup
-//! misses (or, after a bounce inwards, catches) the ball, and d is the
-//! horizontal offset then, between 15 and 57 mm in size for the default
-//! cup and ball. Scoring where the ball comes down after bouncing off the
-//! rim instead (`score_at_rim_contact = false`) makes a near miss look like
-//! a far one.
+//! A ball that hits the rim first bounces, and is scored where its centre
+//! then comes down through the rim height: a near miss on the near side
+//! can score like a far one (it bounces back out). With
+//! `score_at_rim_contact = true` the hit itself is t_c instead (the ball
+//! touches the cup while its centre is still above the rim height; d is the
+//! horizontal offset then, 15 to 57 mm in size for the default cup and
+//! ball), which keeps d monotone across the rim.
 //!
 //! A ball that never comes down through the rim's height (it never got
 //! that high, or it is still above the rim at the end) is scored at its
