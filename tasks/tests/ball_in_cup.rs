@@ -362,6 +362,16 @@ fn halving_the_time_step_keeps_a_bounce_off_the_rim() {
     assert!(a.d_mm > 40.0, "bounced off outwards: d = {}", a.d_mm);
     assert!((a.d_mm - b.d_mm).abs() < 1e-3 && (b.d_mm - c.d_mm).abs() < 1e-3);
     assert_eq!((a.caught, b.caught, c.caught), (false, false, false));
+    // Scored at the hit on the rim instead: d is the offset at the touch.
+    let cfg = BallInCupConfig {
+        score_at_rim_contact: true,
+        ..Default::default()
+    };
+    let s = sim(&cfg).simulate_with(&still(0.0, 0.0, 1.5, 0.01), start, &mut ()).unwrap();
+    let m = measure(&s, cfg.swing_direction, 150, 0.01);
+    assert_eq!(m.scored_by, ScoredBy::RimContact);
+    assert!((m.d_mm - 45.0).abs() < 1e-6, "d = {}", m.d_mm);
+    assert!(m.t_c < a.t_c);
 }
 
 #[test]
