@@ -367,7 +367,9 @@ fn halving_the_time_step_keeps_a_bounce_off_the_rim() {
         score_at_rim_contact: true,
         ..Default::default()
     };
-    let s = sim(&cfg).simulate_with(&still(0.0, 0.0, 1.5, 0.01), start, &mut ()).unwrap();
+    let s = sim(&cfg)
+        .simulate_with(&still(0.0, 0.0, 1.5, 0.01), start, &mut ())
+        .unwrap();
     let m = measure(&s, cfg.swing_direction, 150, 0.01);
     assert_eq!(m.scored_by, ScoredBy::RimContact);
     assert!((m.d_mm - 45.0).abs() < 1e-6, "d = {}", m.d_mm);
