@@ -17,6 +17,7 @@ pub mod external;
 pub mod journal;
 pub mod output;
 pub mod plot;
+pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
@@ -29,4 +30,5 @@ pub fn link_components() -> usize {
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
         ^ std::hint::black_box(tasks::TrajectoryFit::new as fn(&_, usize, &_) -> _) as usize
         ^ adapters::link()
+        ^ std::hint::black_box(tasks::ball_in_cup::BallInCup::new as fn(&_) -> _) as usize
 }

@@ -115,6 +115,20 @@ enum Command {
         #[arg(long)]
         no_camera: bool,
     },
+    /// Draw a ball-in-cup rollout: cup and ball paths, the string at a few instants and the
+    /// catch point (DIR/rollout.svg), and its time series (DIR/rollout.csv). The initial
+    /// policy by default; --from RUN takes that run's final mean, or --rollout K of it.
+    Render {
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long, requires = "from")]
+        rollout: Option<usize>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// Validate configs (parse and build every component) without running anything.
     Check {
         #[arg(required = true)]
@@ -327,6 +341,40 @@ fn real_main() -> Result<()> {
             }
             eprintln!("psearch: virtual iiwa listening on {listen}");
             psearch::adapters::iiwa::sim::serve(listen, options).context("iiwa-sim")?;
+        }
+        Command::Render {
+            config,
+            out,
+            from,
+            rollout,
+            overrides,
+        } => {
+            let loaded = Experiment::load(&config, &overrides)?;
+            let theta = match (&from, rollout) {
+                (None, _) => None,
+                (Some(run), Some(k)) => {
+                    let r = psearch::run::reopen(run, BuildContext::default())?;
+                    let theta = r.learner.rollouts().get(k).map(|r| r.theta.clone());
+                    Some(theta.with_context(|| format!("{} has no rollout {k}", run.display()))?)
+                }
+                (Some(run), None) => Some(
+                    psearch::run::reopen(run, BuildContext::default())?
+                        .learner
+                        .theta()
+                        .clone(),
+                ),
+            };
+            std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
+            let (svg, csv) = (out.join("rollout.svg"), out.join("rollout.csv"));
+            let m = psearch::render::render_experiment(&loaded, theta.as_ref(), &svg, &csv)?;
+            println!(
+                "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {}, {}",
+                m.d_mm,
+                m.t_c,
+                m.caught,
+                svg.display(),
+                csv.display()
+            );
         }
         Command::Check { configs, overrides } => {
             psearch::sweep::load_all(&configs, &overrides)?;

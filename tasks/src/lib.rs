@@ -1,5 +1,6 @@
 //! Tasks: what executes a trajectory and scores it.
 
+pub mod ball_in_cup;
 pub mod external;
 pub mod trajectory_fit;
 
