@@ -258,8 +258,10 @@ impl ExplorerConfig for DiagonalAdaptive {
 }
 
 /// beta R^-1 in eigen form for every dimension: Psi = eigenvectors of R,
-/// Lambda = beta / eigenvalues of R.
-fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
+/// Lambda = beta / eigenvalues of R (R = A2^T A2, the smoothness metric).
+/// The starting Sigma of `correlated` and `eigen-lambda`, for explorers of
+/// your own.
+pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {

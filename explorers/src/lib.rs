@@ -1,8 +1,8 @@
 //! Exploration distributions eps ~ N(0, Sigma) and their updates.
 //!
 //! Every shipped explorer holds Sigma in eigen form, Sigma = Psi Lambda
-//! Psi^T per dimension (Eq. 7), and differs only in Psi and in how Lambda
-//! changes after an update:
+//! Psi^T per dimension (Eq. 7), and differs in Psi and in how Lambda (and,
+//! for `pi-bb-covariance`, Psi) changes after an update:
 //!
 //! | type                | Psi               | Lambda after update k            |
 //! |---------------------|-------------------|----------------------------------|
@@ -10,15 +10,18 @@
 //! | `diagonal-adaptive` | I                 | Eq. (6), clamped                 |
 //! | `correlated`        | eigvecs of R^-1   | beta_k Lambda_R (a schedule)     |
 //! | `eigen-lambda`      | eigvecs of R^-1   | Eq. (8), clamped                 |
+//! | `pi-bb-covariance`  | eigvecs of Sigma' | eigvals of Sigma' = PI-BB's weighted sample covariance, low-passed, clamped |
 //!
 //! Eq. (6) is Eq. (8) with Psi = I, so both are one function,
 //! [`lower_bound_eigenvalues`].
 
 mod explorer;
+pub mod pi_bb;
 pub mod smoothness;
 
 pub use explorer::{
     Correlated, DiagonalAdaptive, DiagonalConstant, EigenExplorer, EigenLambda, Rule, Schedule,
-    lower_bound_eigenvalues,
+    lower_bound_eigenvalues, scaled_r_inverse,
 };
+pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};
 pub use smoothness::{second_difference, smoothness_metric};
