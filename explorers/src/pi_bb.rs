@@ -98,7 +98,8 @@ impl ExplorerConfig for PiBbCovarianceConfig {
                 ));
             }
         };
-        let explorer = PiBbCovariance::new(initial, self.h, self.cost, self.learning_rate, self.clamp)?;
+        let explorer =
+            PiBbCovariance::new(initial, self.h, self.cost, self.learning_rate, self.clamp)?;
         Ok(Box::new(explorer))
     }
 }
@@ -133,22 +134,19 @@ impl PiBbCovariance {
             ));
         }
         let [lo, hi] = check::clamp_range("clamp", clamp)?;
-        let min = initial.lambda().iter().copied().fold(f64::INFINITY, f64::min);
+        let min = initial
+            .lambda()
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
         let max = initial.lambda().iter().copied().fold(0.0, f64::max);
         if min.is_nan() || min <= 0.0 {
             return Err(Error::Numerical(
                 "pi-bb-covariance: the initial Sigma must be positive definite".into(),
             ));
         }
+        // lo <= hi (checked) and min <= max, so floor <= ceiling.
         let (floor, ceiling) = (lo * min, hi * max);
-        if floor > ceiling {
-            return Err(Error::param(
-                "clamp",
-                format!(
-                    "gives a floor {floor} above the ceiling {ceiling} (low x smallest, high x largest initial eigenvalue)"
-                ),
-            ));
-        }
         let current = if initial.is_diagonal() {
             let k = initial.kernels();
             let eye = Arc::new(vec![DMatrix::identity(k, k); initial.dims()]);

@@ -516,7 +516,10 @@ fn check_shapes(basis: &DMatrix<f64>, k: usize, rollout: &Rollout) -> Result<()>
     }
     if basis.nrows() != rollout.log_q.len() {
         return Err(Error::Dimension {
-            what: format!("PI-squared: basis rows vs. rewards of rollout {}", rollout.index),
+            what: format!(
+                "PI-squared: basis rows vs. rewards of rollout {}",
+                rollout.index
+            ),
             expected: rollout.log_q.len(),
             got: basis.nrows(),
         });

@@ -1,0 +1,177 @@
+//! A lab's own explorer, outside psearch: Rechenberg's 1/5 success rule on
+//! top of the smooth beta R^-1 (or a diagonal) starting Sigma.
+//!
+//! After each update the newest rollout is a success if it is the best so
+//! far; the whole Sigma is then scaled by gain^4, otherwise by 1 / gain, so
+//! the scale settles where one rollout in five is a new best and shrinks
+//! once learning stalls. The scale stays within `clamp` x Sigma_0.
+//!
+//! ```sh
+//! cargo run -p custom-explorer --release -- [CONFIG] [--set KEY=VALUE]...
+//! ```
+//!
+//! CONFIG defaults to `one-fifth.toml` beside this crate's Cargo.toml.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use psearch::error::check;
+use psearch::nalgebra::DVector;
+use psearch::{
+    AdaptContext, BuildContext, Covariance, Error, Experiment, Explorer, ExplorerConfig,
+    PolicyRepresentation, Result,
+};
+use serde::{Deserialize, Serialize};
+
+fn default_gain() -> f64 {
+    1.05
+}
+fn default_clamp() -> [f64; 2] {
+    [0.01, 10.0]
+}
+
+/// `[explorer] type = "one-fifth"`.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OneFifthConfig {
+    /// Sigma_0 = beta_0 R^-1 (give this or `variance`).
+    #[serde(default)]
+    beta_0: Option<f64>,
+    /// Sigma_0 = variance I.
+    #[serde(default)]
+    variance: Option<f64>,
+    /// Variance factor: x gain^4 after a success, / gain after a failure.
+    #[serde(default = "default_gain")]
+    gain: f64,
+    /// The scale of Sigma stays within [low, high] x Sigma_0.
+    #[serde(default = "default_clamp")]
+    clamp: [f64; 2],
+}
+
+#[typetag::serde(name = "one-fifth")]
+impl ExplorerConfig for OneFifthConfig {
+    fn build(
+        &self,
+        policy: &dyn PolicyRepresentation,
+        _ctx: &BuildContext,
+    ) -> Result<Box<dyn Explorer>> {
+        // Errors name the key; psearch prefixes the table ("explorer.gain").
+        let initial = match (self.beta_0, self.variance) {
+            (Some(b), None) => {
+                psearch::explorers::scaled_r_inverse(policy, check::positive("beta_0", b)?)?
+            }
+            (None, Some(v)) => Covariance::diagonal(
+                policy.dims(),
+                policy.kernels(),
+                DVector::from_element(policy.n_params(), check::positive("variance", v)?),
+            )?,
+            _ => {
+                return Err(Error::param(
+                    "beta_0",
+                    "give exactly one of `beta_0` and `variance`",
+                ));
+            }
+        };
+        if !self.gain.is_finite() || self.gain <= 1.0 {
+            return Err(Error::param(
+                "gain",
+                format!("must be a finite number > 1, got {}", self.gain),
+            ));
+        }
+        let clamp = check::clamp_range("clamp", self.clamp)?;
+        Ok(Box::new(OneFifth {
+            current: initial.clone(),
+            initial,
+            scale: 1.0,
+            gain: self.gain,
+            clamp,
+        }))
+    }
+}
+
+struct OneFifth {
+    initial: Covariance,
+    current: Covariance,
+    /// Sigma = scale Sigma_0.
+    scale: f64,
+    gain: f64,
+    clamp: [f64; 2],
+}
+
+impl Explorer for OneFifth {
+    fn covariance(&self) -> &Covariance {
+        &self.current
+    }
+
+    fn adapt(&mut self, ctx: &AdaptContext<'_>) -> Result<()> {
+        // `reused` is best first; the newest rollout has index rollouts_done - 1.
+        let newest = ctx.rollouts_done.checked_sub(1);
+        let success = ctx.reused.first().map(|r| Some(r.index)) == Some(newest);
+        let factor = if success {
+            self.gain.powi(4)
+        } else {
+            1.0 / self.gain
+        };
+        let scale = (self.scale * factor).clamp(self.clamp[0], self.clamp[1]);
+        self.current = self.initial.with_lambda(self.initial.lambda() * scale)?;
+        self.scale = scale;
+        Ok(())
+    }
+
+    fn state(&self) -> serde_json::Value {
+        serde_json::json!({ "scale": self.scale })
+    }
+
+    fn restore(&mut self, state: serde_json::Value) -> Result<()> {
+        let scale = state["scale"]
+            .as_f64()
+            .ok_or_else(|| Error::Config("one-fifth: the state has no `scale`".into()))?;
+        self.current = self.initial.with_lambda(self.initial.lambda() * scale)?;
+        self.scale = scale;
+        Ok(())
+    }
+}
+
+fn main() -> ExitCode {
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("custom-explorer: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main() -> Result<()> {
+    let mut config = None;
+    let mut overrides = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if a == "--set" {
+            let kv = args
+                .next()
+                .ok_or_else(|| Error::Config("--set needs KEY=VALUE".into()))?;
+            overrides.push(kv);
+        } else if config.is_none() {
+            config = Some(PathBuf::from(a));
+        } else {
+            return Err(Error::Config(format!("unexpected argument `{a}`")));
+        }
+    }
+    let config =
+        config.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("one-fifth.toml"));
+    // Keeps psearch's own policies, explorers and tasks registered (typetag
+    // registrations live in crates this binary would otherwise not name).
+    psearch::link_components();
+    let loaded = Experiment::load(&config, &overrides)?;
+    let mut learner = loaded.experiment.build(&loaded.context)?;
+    let record = learner.run(|_| {})?;
+    let first = record.returns.first().copied().unwrap_or(f64::NAN);
+    let last = record.returns.last().copied().unwrap_or(f64::NAN);
+    println!(
+        "{}: initial return {first:.5}, final return {last:.5} after {} rollouts",
+        loaded.name(),
+        record.returns.len()
+    );
+    Ok(())
+}
