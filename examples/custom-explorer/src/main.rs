@@ -160,9 +160,9 @@ fn real_main() -> Result<()> {
     }
     let config =
         config.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("one-fifth.toml"));
-    // Keeps psearch's own policies, explorers and tasks registered (typetag
-    // registrations live in crates this binary would otherwise not name).
-    psearch::link_components();
+    // Only the public API: psearch's own components are registered through
+    // the facade, this crate's explorer by the typetag attribute above
+    // (tests/runs.rs fails if either registration were dropped).
     let loaded = Experiment::load(&config, &overrides)?;
     let mut learner = loaded.experiment.build(&loaded.context)?;
     let record = learner.run(|_| {})?;

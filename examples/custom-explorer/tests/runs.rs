@@ -33,7 +33,7 @@ fn the_example_runs_its_own_explorer_from_toml_and_learns() {
     assert!(stdout.contains("after 300 rollouts"), "{stdout}");
     let (initial, last) = (number("initial return"), number("final return"));
     assert!((initial - 0.59180).abs() < 5e-6, "{stdout}");
-    assert!(last > 0.85, "{stdout}");
+    assert!(last > 0.9, "{stdout}");
 }
 
 #[test]
