@@ -18,14 +18,9 @@ pub mod run;
 pub mod stats;
 pub mod sweep;
 
-/// Keeps psearch's built-in components (`ijspeert`, `dmp`, the explorers,
-/// `trajectory-fit`, ...) registered in your binary: call it once before
-/// [`Experiment::load`]. Their typetag registrations live in the component
-/// crates, and the linker keeps an rlib's objects only when something in
-/// them is used, so a program that only names `psearch::Experiment` could
-/// otherwise see "unknown variant `ijspeert`". (Your own components need
-/// the same treatment only if they live in a library crate your binary
-/// never names.) Returns a meaningless number.
+/// Forces the component crates' registrations into the final binary: the
+/// linker keeps an rlib's objects only when something in them is used.
+#[doc(hidden)]
 pub fn link_components() -> usize {
     std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
