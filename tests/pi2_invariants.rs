@@ -502,14 +502,17 @@ proptest! {
 // The covariance explorer
 // ---------------------------------------------------------------------------
 
+/// One adaptation: the mean before it, and the reused theta_k with their returns.
+type Adaptation = (DVector<f64>, Vec<(DVector<f64>, f64)>);
+
 #[derive(Debug, Clone)]
 struct CovCase {
     dims: usize,
     k: usize,
     initial_psi: Option<Vec<DMatrix<f64>>>,
     initial_lambda: DVector<f64>,
-    /// Several adaptations in a row: (theta before, reused theta_k with their returns).
-    steps: Vec<(DVector<f64>, Vec<(DVector<f64>, f64)>)>,
+    /// Several adaptations in a row.
+    steps: Vec<Adaptation>,
     rate: f64,
     clamp: [f64; 2],
     cost: CostMapping,

@@ -484,7 +484,7 @@ impl Updater for Pi2 {
                 self.refresh_projected(basis, cov);
                 let c = &self.projected.as_ref().expect("refreshed above").c;
                 let mut e = DVector::zeros(steps);
-                for d in 0..dims {
+                for (d, c_d) in c.iter().enumerate() {
                     // e_t = sum_k P_tk phi_t^T theta_kd - phi_t^T theta_d
                     //     = phi_t^T sum_k P_tk eps_kd   (sum_k P_tk = 1).
                     e.copy_from(&(basis * theta.rows(d * k, k)));
@@ -496,7 +496,7 @@ impl Updater for Pi2 {
                         }
                     }
                     // delta_dj = sum_t C_d[t, j] e_t.
-                    let delta = c[d].tr_mul(&e);
+                    let delta = c_d.tr_mul(&e);
                     let mut out = next.rows_mut(d * k, k);
                     out += delta;
                 }
