@@ -95,7 +95,8 @@ impl CostMapping {
     }
 }
 
-/// P_k = exp(-h (S_k - min S) / (max S - min S)) / sum, into `out`.
+/// P_k = exp(-h (S_k - min S) / (max S - min S)) / sum, into `out` (of
+/// the same length as `costs`; extra entries are left alone).
 ///
 /// Every P_k >= 0 and they sum to 1. Equal costs give 1/K each. A cost of
 /// +inf (or NaN) gets 0 while any cost is finite, and the others are
@@ -122,7 +123,7 @@ pub fn probabilities(costs: &[f64], h: f64, out: &mut [f64]) {
         }
     }
     if finite == 0 {
-        out[..n].fill(1.0 / n as f64);
+        out.iter_mut().take(n).for_each(|o| *o = 1.0 / n as f64);
         return;
     }
     let range = hi - lo;
@@ -137,9 +138,9 @@ pub fn probabilities(costs: &[f64], h: f64, out: &mut [f64]) {
         };
         sum += *o;
     }
-    // sum >= 1: the cheapest rollout has exp(0).
-    for o in &mut out[..n] {
-        *o /= sum;
+    // sum >= 1 (the cheapest rollout has exp(0)) unless `out` is short.
+    if sum > 0.0 {
+        out.iter_mut().take(n).for_each(|o| *o /= sum);
     }
 }
 
