@@ -133,6 +133,10 @@ impl Explorer for EigenExplorer {
         let lambda = match self.rule {
             Rule::Constant => return Ok(()),
             Rule::Scheduled(s) => self.initial.lambda() * s.factor(ctx.rollouts_done),
+            // Eq. (6)/(8) average the exploration of the reused rollouts; an
+            // evaluation of the mean alone (rollout 0) carries none and would
+            // collapse Lambda to its floor before anything was explored.
+            Rule::LowerBound { .. } if !ctx.reused.iter().any(|r| r.explored) => return Ok(()),
             Rule::LowerBound { clamp: [lo, hi] } => {
                 if ctx.theta.len() != self.current.n_params() {
                     return Err(Error::Dimension {
@@ -258,8 +262,10 @@ impl ExplorerConfig for DiagonalAdaptive {
 }
 
 /// beta R^-1 in eigen form for every dimension: Psi = eigenvectors of R,
-/// Lambda = beta / eigenvalues of R.
-fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
+/// Lambda = beta / eigenvalues of R (R = A2^T A2, the smoothness metric).
+/// The starting Sigma of `correlated` and `eigen-lambda`, for explorers of
+/// your own.
+pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {
