@@ -21,6 +21,7 @@ pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
+pub mod virtual_camera;
 
 /// Forces the component crates' registrations into the final binary: the
 /// linker keeps an rlib's objects only when something in them is used.

@@ -114,6 +114,11 @@ enum Command {
         /// Run without the simulated camera (rewards then come from the operator or a file).
         #[arg(long)]
         no_camera: bool,
+        /// The iiwa experiment to serve: the robot takes its tool and nominal posture, and the
+        /// camera simulates ball-in-cup on the executed cup path in its frame. Without it the
+        /// camera is a stand-in that reports a fixed target.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Draw a ball-in-cup rollout: cup and ball paths, the string at a few instants and the
     /// catch point (DIR/rollout.svg), and its time series (DIR/rollout.csv). The initial
@@ -331,8 +336,12 @@ fn real_main() -> Result<()> {
             listen,
             camera,
             no_camera,
+            config,
         } => {
-            let mut options = psearch::adapters::iiwa::SimOptions::default();
+            let mut options = match config {
+                Some(c) => psearch::virtual_camera::sim_options_for(&Experiment::load(&c, &[])?)?,
+                None => psearch::adapters::iiwa::SimOptions::default(),
+            };
             if no_camera {
                 options.camera = None;
                 options.camera_listen = None;

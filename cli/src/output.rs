@@ -47,7 +47,7 @@ impl CsvAppender {
     }
 }
 
-/// A float as CSV text: full precision, empty for "none".
+/// A float as CSV text: shortest exact form (exponent for tiny rewards), empty for "none".
 pub fn num(v: Option<f64>) -> String {
-    v.map(|x| format!("{x}")).unwrap_or_default()
+    v.map(|x| format!("{x:?}")).unwrap_or_default()
 }

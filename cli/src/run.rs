@@ -158,7 +158,7 @@ pub fn reopen(dir: &Path, context: BuildContext) -> Result<Reopened> {
 pub fn rewrite_curve(dir: &Path, learner: &Learner) -> Result<CsvAppender> {
     let mut curve = CsvAppender::create(&dir.join("curve.csv"), "rollout,return")?;
     for r in learner.rollouts() {
-        curve.row(&format!("{},{}", r.index, r.ret()))?;
+        curve.row(&format!("{},{:?}", r.index, r.ret()))?;
     }
     Ok(curve)
 }
@@ -226,7 +226,7 @@ fn drive(
         for r in &learner.rollouts()[before..] {
             if let Err(e) = journal
                 .append(&Record::rollout(r))
-                .and_then(|_| curve.row(&format!("{},{}", r.index, r.ret())))
+                .and_then(|_| curve.row(&format!("{},{:?}", r.index, r.ret())))
             {
                 result = Err(e);
                 break;

@@ -330,13 +330,13 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
         let curve = r.curve();
         let mut text = String::from("rollout,mean,std,min,max\n");
         for (k, p) in curve.iter().enumerate() {
-            let _ = writeln!(text, "{k},{},{},{},{}", p.mean, p.std, p.min, p.max);
+            let _ = writeln!(text, "{k},{:?},{:?},{:?},{:?}", p.mean, p.std, p.min, p.max);
         }
         write_atomic(&dir.join("curve.csv"), text)?;
         let mut runs = String::from("seed,rollout,return\n");
         for (seed, rec) in &r.runs {
             for (k, v) in rec.returns.iter().enumerate() {
-                let _ = writeln!(runs, "{seed},{k},{v}");
+                let _ = writeln!(runs, "{seed},{k},{v:?}");
             }
         }
         write_atomic(&dir.join("runs.csv"), runs)?;

@@ -1,0 +1,70 @@
+//! The virtual iiwa's camera, played by the ball-in-cup simulation: it
+//! simulates the ball on the cup path the virtual arm actually executed
+//! (forward kinematics to the cup, including the servo's lag) and reports
+//! ball and cup at t_c, as the tracker on the real setup would.
+
+use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig, Observation, SimOptions};
+use psearch_core::config::LoadedExperiment;
+use psearch_core::nalgebra::Vector3;
+use psearch_core::{Error, Result};
+use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
+
+pub struct BallInCupCamera {
+    task: BallInCup,
+    /// Base-frame point of the policy path's (0, 0): the task's `origin_m`.
+    origin: Vector3<f64>,
+    dt: f64,
+}
+
+impl BallInCupCamera {
+    pub fn new(physics: &BallInCupConfig, origin_m: [f64; 3], dt: f64) -> Result<Self> {
+        Ok(BallInCupCamera {
+            task: BallInCup::new(physics)?,
+            origin: Vector3::from(origin_m),
+            dt,
+        })
+    }
+}
+
+impl Camera for BallInCupCamera {
+    fn observe(&mut self, motion: &ExecutedMotion) -> Option<Observation> {
+        let trajectory = motion.to_trajectory(self.origin, self.dt)?;
+        let m = self.task.evaluate(&trajectory).ok()?;
+        let o = self.origin * 1000.0;
+        let base = |p: [f64; 2]| [p[0] * 1000.0 + o.x, o.y, p[1] * 1000.0 + o.z];
+        Some(Observation {
+            t_c_s: m.t_c,
+            ball_mm: base(m.ball_at_tc),
+            cup_mm: base(m.cup_at_tc),
+            caught: Some(m.caught),
+        })
+    }
+}
+
+/// The virtual robot set up for an iiwa experiment: its tool and nominal
+/// posture, and a ball-in-cup camera in the experiment's frame.
+pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
+    let task: IiwaTaskConfig = match loaded.table.get("task") {
+        Some(toml::Value::Table(t)) if t.get("type").and_then(|v| v.as_str()) == Some("iiwa") => {
+            let mut t = t.clone();
+            t.remove("type");
+            toml::Value::Table(t)
+                .try_into()
+                .map_err(|e| Error::Config(format!("[task]: {}", e.to_string().trim())))?
+        }
+        _ => {
+            return Err(Error::Config(
+                "the experiment's [task] is not `type = \"iiwa\"`".into(),
+            ));
+        }
+    };
+    let policy = loaded
+        .experiment
+        .policy
+        .build(&loaded.context)
+        .map_err(|e| e.within("policy"))?;
+    let camera = BallInCupCamera::new(&BallInCupConfig::default(), task.origin_m, policy.dt())?;
+    let mut options = SimOptions::for_task(&task);
+    options.camera = Some(Box::new(camera));
+    Ok(options)
+}
