@@ -281,20 +281,7 @@ impl PolicyRepresentation for Dmp {
 
     fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()> {
         let (dims, nk, steps) = (self.dims(), self.kernels, self.steps());
-        if theta.len() != dims * nk {
-            return Err(Error::Dimension {
-                what: "dmp theta".into(),
-                expected: dims * nk,
-                got: theta.len(),
-            });
-        }
-        if out.steps() != steps || out.dims() != dims {
-            return Err(Error::Dimension {
-                what: "dmp trajectory buffer".into(),
-                expected: steps,
-                got: out.steps(),
-            });
-        }
+        kernels::check_rollout("dmp", theta, out, dims, nk, steps)?;
         let (k, dmp_d, tau, h) = (self.k, self.d, self.tau, self.dt);
         for dim in 0..dims {
             let w = theta.rows(dim * nk, nk);

@@ -259,20 +259,7 @@ impl PolicyRepresentation for Ijspeert {
 
     fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()> {
         let (dims, k, steps) = (self.dims(), self.kernels, self.steps());
-        if theta.len() != dims * k {
-            return Err(Error::Dimension {
-                what: "ijspeert theta".into(),
-                expected: dims * k,
-                got: theta.len(),
-            });
-        }
-        if out.steps() != steps || out.dims() != dims {
-            return Err(Error::Dimension {
-                what: "ijspeert trajectory buffer".into(),
-                expected: steps,
-                got: out.steps(),
-            });
-        }
+        kernels::check_rollout("ijspeert", theta, out, dims, k, steps)?;
         let (dt, tau) = (self.dt, self.tau);
         for d in 0..dims {
             let w = theta.rows(d * k, k);

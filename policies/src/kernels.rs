@@ -1,6 +1,7 @@
 //! Gaussian kernels on the phase variable, shared by both primitives.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
+use psearch_core::{Error, Result, Trajectory};
 
 /// Centres c_k = exp(-alpha * t_k), t_k evenly spaced on [0, span], and
 /// widths h_k = 1 / (0.55 (c_{k+1} - c_k))^2, the last repeating the
@@ -48,4 +49,30 @@ pub(crate) fn normalized_basis(phases: &[f64], c: &[f64], h: &[f64], scale: f64)
         }
     }
     m
+}
+
+/// The size checks every primitive's `rollout_into` makes before integrating.
+pub(crate) fn check_rollout(
+    name: &str,
+    theta: &DVector<f64>,
+    out: &Trajectory,
+    dims: usize,
+    kernels: usize,
+    steps: usize,
+) -> Result<()> {
+    if theta.len() != dims * kernels {
+        return Err(Error::Dimension {
+            what: format!("{name} theta"),
+            expected: dims * kernels,
+            got: theta.len(),
+        });
+    }
+    if out.steps() != steps || out.dims() != dims {
+        return Err(Error::Dimension {
+            what: format!("{name} trajectory buffer"),
+            expected: steps,
+            got: out.steps(),
+        });
+    }
+    Ok(())
 }
