@@ -121,7 +121,7 @@ enum Command {
         config: Option<PathBuf>,
     },
     /// Draw a ball-in-cup rollout: cup and ball paths, the string at a few instants and the
-    /// catch point (DIR/rollout.svg), and its time series (DIR/rollout.csv). The initial
+    /// catch point (DIR/rollout.svg and .png), and its time series (DIR/rollout.csv). The initial
     /// policy by default; --from RUN takes that run's final mean, or --rollout K of it.
     Render {
         config: PathBuf,
@@ -374,15 +374,19 @@ fn real_main() -> Result<()> {
                 ),
             };
             std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
-            let (svg, csv) = (out.join("rollout.svg"), out.join("rollout.csv"));
-            let m = psearch::render::render_experiment(&loaded, theta.as_ref(), &svg, &csv)?;
+            let (svg, png, csv) = (
+                out.join("rollout.svg"),
+                out.join("rollout.png"),
+                out.join("rollout.csv"),
+            );
+            let m =
+                psearch::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)?;
             println!(
-                "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {}, {}",
+                "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {} (.svg, .png, .csv)",
                 m.d_mm,
                 m.t_c,
                 m.caught,
-                svg.display(),
-                csv.display()
+                out.join("rollout").display()
             );
         }
         Command::Check { configs, overrides } => {

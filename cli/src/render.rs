@@ -1,11 +1,11 @@
 //! Ball-in-cup rollouts as pictures and tables: the cup's and the ball's
 //! paths in the x-z plane with the cup and string drawn at a few instants
-//! and the moment t_c marked (SVG), and the full time series (CSV).
+//! and the moment t_c marked (SVG or PNG), and the full time series (CSV).
 //!
 //! ```no_run
 //! # fn main() -> psearch_core::Result<()> {
 //! let loaded = psearch_core::Experiment::load("experiments/ball-in-cup/far.toml".as_ref(), &[])?;
-//! let m = psearch::render::render_experiment(&loaded, None, "far.svg".as_ref(), "far.csv".as_ref())?;
+//! let m = psearch::render::render_experiment(&loaded, None, &["far.svg".as_ref(), "far.png".as_ref()], "far.csv".as_ref())?;
 //! println!("d = {:.1} mm", m.d_mm);
 //! # Ok(()) }
 //! ```
@@ -53,10 +53,13 @@ pub fn ball_in_cup_config(loaded: &LoadedExperiment) -> Result<BallInCupConfig> 
 
 /// Rolls out `theta` (the policy's initial theta if `None`) of a ball-in-cup
 /// experiment, simulates it, and writes the SVG and the CSV.
+/// Renders the rollout of `theta` (the initial policy by default) to every
+/// picture in `pictures` (`.svg` or `.png`, by extension) and its time
+/// series to `csv`.
 pub fn render_experiment(
     loaded: &LoadedExperiment,
     theta: Option<&DVector<f64>>,
-    svg: &Path,
+    pictures: &[&Path],
     csv: &Path,
 ) -> Result<Measurement> {
     let cfg = ball_in_cup_config(loaded)?;
@@ -84,7 +87,9 @@ pub fn render_experiment(
     let task = BallInCup::new(&cfg).map_err(|e| e.within("task"))?;
     let (m, rec) = task.record(&trajectory)?;
     let title = format!("{}: {}", loaded.name(), verdict(&m));
-    render_ball_in_cup(&rec, &m, task.simulator().params(), &title, svg)?;
+    for picture in pictures {
+        render_ball_in_cup(&rec, &m, task.simulator().params(), &title, picture)?;
+    }
     write_ball_in_cup_csv(&rec, csv)?;
     Ok(m)
 }
@@ -209,7 +214,34 @@ pub fn render_ball_in_cup(
     (x0, x1) = (cx - 0.5 * plot_w / scale, cx + 0.5 * plot_w / scale);
     (z0, z1) = (cz - 0.5 * plot_h / scale, cz + 0.5 * plot_h / scale);
 
-    let root = SVGBackend::new(path, (width, height)).into_drawing_area();
+    let bounds = (x0, x1, z0, z1);
+    // The file's extension picks the backend: PNG for a picture, SVG otherwise.
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+        draw(root, rec, m, params, title, path, bounds, r)
+    } else {
+        let root = SVGBackend::new(path, (width, height)).into_drawing_area();
+        draw(root, rec, m, params, title, path, bounds, r)
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    rec: &Recording,
+    m: &Measurement,
+    params: &Params,
+    title: &str,
+    path: &Path,
+    (x0, x1, z0, z1): (f64, f64, f64, f64),
+    r: f64,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 20))
@@ -388,11 +420,22 @@ mod tests {
         let out = out.as_path();
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
         let loaded = Experiment::load(&config, &[]).unwrap();
-        let (svg, csv) = (out.join("far.svg"), out.join("far.csv"));
-        let m = render_experiment(&loaded, None, &svg, &csv).unwrap();
+        let (svg, png, csv) = (
+            out.join("far.svg"),
+            out.join("far.png"),
+            out.join("far.csv"),
+        );
+        let m = render_experiment(&loaded, None, &[&svg, &png], &csv).unwrap();
         assert!((m.d_mm - 80.0).abs() < 0.5, "d = {}", m.d_mm);
         let text = std::fs::read_to_string(&svg).unwrap();
         assert!(text.starts_with("<svg") && text.contains("t_c = ") && text.contains("<polygon"));
+        let picture = std::fs::read(&png).unwrap();
+        assert!(picture.starts_with(b"\x89PNG\r\n\x1a\n"), "not a PNG file");
+        assert!(
+            picture.len() > 10_000,
+            "an empty-looking PNG ({} bytes)",
+            picture.len()
+        );
         let table = std::fs::read_to_string(&csv).unwrap();
         let mut lines = table.lines();
         assert_eq!(
@@ -412,7 +455,7 @@ mod tests {
         let m = render_experiment(
             &loaded,
             None,
-            &out.join("short.svg"),
+            &[&out.join("short.svg")],
             &out.join("short.csv"),
         )
         .unwrap();
@@ -421,7 +464,7 @@ mod tests {
         let fig3 =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3/correlated-constant.toml");
         let loaded = Experiment::load(&fig3, &[]).unwrap();
-        let e = render_experiment(&loaded, None, &svg, &csv)
+        let e = render_experiment(&loaded, None, &[&svg], &csv)
             .unwrap_err()
             .to_string();
         assert!(e.contains("trajectory-fit"), "{e}");
