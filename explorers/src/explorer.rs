@@ -180,23 +180,25 @@ fn one() -> f64 {
     1.0
 }
 
-/// Per-parameter variances: one value for all, or one per parameter.
-fn variances(
-    key: &str,
+/// The diagonal Sigma_0 of both diagonal explorers: `variance` for every
+/// parameter, or `variances` one per parameter.
+fn diagonal_start(
     variance: f64,
     per_parameter: &Option<Vec<f64>>,
-    n: usize,
-) -> Result<DVector<f64>> {
-    match per_parameter {
+    policy: &dyn PolicyRepresentation,
+) -> Result<Covariance> {
+    let n = policy.n_params();
+    let v = match per_parameter {
         Some(v) => {
             check::length("variances", v.len(), n)?;
             for x in v {
                 check::positive("variances", *x)?;
             }
-            Ok(DVector::from_column_slice(v))
+            DVector::from_column_slice(v)
         }
-        None => Ok(DVector::from_element(n, check::positive(key, variance)?)),
-    }
+        None => DVector::from_element(n, check::positive("variance", variance)?),
+    };
+    Covariance::diagonal(policy.dims(), policy.kernels(), v)
 }
 
 /// `type = "diagonal-constant"`: Sigma = diag(variance), never updated.
@@ -216,13 +218,7 @@ impl ExplorerConfig for DiagonalConstant {
         policy: &dyn PolicyRepresentation,
         _ctx: &BuildContext,
     ) -> Result<Box<dyn Explorer>> {
-        let v = variances(
-            "variance",
-            self.variance,
-            &self.variances,
-            policy.n_params(),
-        )?;
-        let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
+        let cov = diagonal_start(self.variance, &self.variances, policy)?;
         Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)))
     }
 }
@@ -246,14 +242,8 @@ impl ExplorerConfig for DiagonalAdaptive {
         policy: &dyn PolicyRepresentation,
         _ctx: &BuildContext,
     ) -> Result<Box<dyn Explorer>> {
-        let v = variances(
-            "variance",
-            self.variance,
-            &self.variances,
-            policy.n_params(),
-        )?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
-        let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
+        let cov = diagonal_start(self.variance, &self.variances, policy)?;
         Ok(Box::new(EigenExplorer::new(
             cov,
             Rule::LowerBound { clamp },
