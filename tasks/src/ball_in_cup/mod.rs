@@ -90,17 +90,25 @@ impl BallInCup {
     }
 }
 
+impl BallInCup {
+    /// The outcome of a measurement under this task's alpha:
+    /// log r = -alpha d^2 at the reward sample.
+    fn outcome(&self, m: Measurement, steps: usize) -> Outcome {
+        let m = Measurement {
+            log_reward: -self.alpha * m.d_mm * m.d_mm,
+            ..m
+        };
+        score::outcome(&m, steps)
+    }
+}
+
 impl Task for BallInCup {
     fn execute(&mut self, trajectory: &Trajectory, rollout: usize) -> Result<Outcome> {
         let m = self.evaluate(trajectory).map_err(|e| match e {
             Error::Task(msg) => Error::Task(format!("rollout {rollout}: {msg}")),
             other => other,
         })?;
-        let m = Measurement {
-            log_reward: -self.alpha * m.d_mm * m.d_mm,
-            ..m
-        };
-        Ok(score::outcome(&m, trajectory.steps()))
+        Ok(self.outcome(m, trajectory.steps()))
     }
 
     /// Rewards from a stored measurement (its d_mm, reward sample and
@@ -115,11 +123,7 @@ impl Task for BallInCup {
         if !m.d_mm.is_finite() {
             return Err(Error::Task(format!("measurement with d_mm = {}", m.d_mm)));
         }
-        let m = Measurement {
-            log_reward: -self.alpha * m.d_mm * m.d_mm,
-            ..m
-        };
-        Ok(score::outcome(&m, steps))
+        Ok(self.outcome(m, steps))
     }
 
     fn try_clone(&self) -> Option<Box<dyn Task>> {
