@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::journal::{self, FILE, Journal};
 use crate::output::write_atomic;
-use crate::run::{Reopened, Summary, create_run, finish, reopen, rewrite_curve};
+use crate::run::{Reopened, Summary, create_run, finish, holds_results, reopen, rewrite_curve};
 
 /// DIR/next.json: what to execute next.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -208,6 +208,13 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
 /// `psearch rescore DIR --task FILE --out NEW`: FILE holds a `[task]` table
 /// (a whole experiment config is fine: only its task is used).
 pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
+    // The replay is a result, not a run to continue: no journal.
+    if holds_results(out) {
+        return Err(Error::Config(format!(
+            "{} already holds results; choose another --out",
+            out.display()
+        )));
+    }
     let Reopened {
         name,
         loaded,
@@ -244,16 +251,6 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
         })
     };
     journal::replay(&mut learner, &records, Some(&mut score))?;
-    // The replay is a result, not a run to continue: no journal.
-    if [FILE, "summary.json", "curve.csv"]
-        .iter()
-        .any(|f| out.join(f).exists())
-    {
-        return Err(Error::Config(format!(
-            "{} already holds results; choose another --out",
-            out.display()
-        )));
-    }
     crate::output::create_dir(out)?;
     write_atomic(&out.join("config.toml"), rescored.resolved_toml())?;
     rewrite_curve(out, &learner)?;

@@ -174,17 +174,20 @@ pub fn resume(dir: &Path, context: BuildContext, progress: bool) -> Result<Summa
     drive(&name, &mut learner, &mut journal, &mut curve, dir, progress)
 }
 
+/// Whether `dir` already holds a run's files (journal, summary or curve).
+pub fn holds_results(dir: &Path) -> bool {
+    [FILE, "summary.json", "curve.csv"]
+        .iter()
+        .any(|f| dir.join(f).exists())
+}
+
 /// Creates a run's folder: journal header, resolved config, empty curve.
 pub fn create_run(
     loaded: &LoadedExperiment,
     out: &Path,
     force: bool,
 ) -> Result<(Journal, CsvAppender)> {
-    if !force
-        && [FILE, "summary.json", "curve.csv"]
-            .iter()
-            .any(|f| out.join(f).exists())
-    {
+    if !force && holds_results(out) {
         return Err(Error::Config(format!(
             "{} already holds a run; resume it with `psearch resume {0}`, choose another --out, or pass --force",
             out.display()
@@ -222,22 +225,21 @@ fn drive(
     while !learner.is_done() && result.is_ok() {
         let (before, updates) = (learner.rollouts().len(), learner.state().updates);
         result = learner.step_batch().map(drop);
-        // Journal what was recorded, even when the batch stopped on an error.
-        for r in &learner.rollouts()[before..] {
+        // Journal what was recorded, even when the batch stopped on an error;
+        // the new mean (a batch updates once, after its last rollout) goes
+        // after the last one.
+        let updated = learner.state().updates > updates;
+        let recorded = &learner.rollouts()[before..];
+        for (i, r) in recorded.iter().enumerate() {
+            let last = i + 1 == recorded.len();
             if let Err(e) = journal
-                .append(&Record::rollout(r))
+                .append_step(r, learner, updated && last)
                 .and_then(|_| curve.row(&format!("{},{:?}", r.index, r.ret())))
             {
                 result = Err(e);
                 break;
             }
             bar.inc(1);
-        }
-        if result.is_ok() && learner.state().updates > updates {
-            result = journal.append(&Record::Update {
-                after: learner.rollouts().len() - 1,
-                theta: learner.theta().iter().copied().collect(),
-            });
         }
     }
     bar.finish_and_clear();
