@@ -279,3 +279,20 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
     assert_eq!(plain.state().updates, 39);
     assert_ne!(plain.record().returns, one.0);
 }
+
+#[test]
+fn an_update_from_the_unexplored_mean_alone_leaves_eigen_lambda_as_it_was() {
+    // After rollout 0 (the initial mean, eps = 0) Eq. (8) would give
+    // Lambda = 0 and the clamp would pin it to its floor; it must not move.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig3/correlated-updating.toml");
+    let l = Experiment::load(&path, &[]).unwrap();
+    let mut learner = l.experiment.build(&l.context).unwrap();
+    let initial = learner.explorer().covariance().lambda().clone();
+    learner.step().unwrap();
+    assert!(!learner.rollouts()[0].explored);
+    assert_eq!(learner.explorer().covariance().lambda(), &initial);
+    // The first explored rollout does adapt it.
+    learner.step().unwrap();
+    assert_ne!(learner.explorer().covariance().lambda(), &initial);
+}
