@@ -86,12 +86,48 @@ impl ConfigResult {
         curve_spread(&returns)
     }
 
+    /// Whether the task reports whether its rollouts hit the robot's limits.
+    pub fn has_limits(&self) -> bool {
+        self.runs
+            .iter()
+            .any(|(_, r)| r.limits_hit.iter().any(Option::is_some))
+    }
+
+    /// The limit and smoothness figures over this config's seeds.
+    pub fn kinematics(&self) -> KinematicsSummary {
+        let (mut hit, mut known) = (0usize, 0usize);
+        for (_, r) in &self.runs {
+            for h in r.limits_hit.iter().flatten() {
+                known += 1;
+                hit += usize::from(*h);
+            }
+        }
+        let finals: Vec<_> = self.runs.iter().filter_map(|(_, r)| r.final_kinematics).collect();
+        let speeds: Vec<f64> = finals.iter().map(|k| k.peak_speed).collect();
+        let accels: Vec<f64> = finals.iter().map(|k| k.peak_acceleration).collect();
+        KinematicsSummary {
+            limits_hit_rate: (known > 0).then(|| hit as f64 / known as f64),
+            initial: self.runs.iter().find_map(|(_, r)| r.initial_kinematics),
+            final_peak_speed: quantile(&speeds, 0.5),
+            final_peak_acceleration: quantile(&accels, 0.5),
+        }
+    }
+
     /// Whether the task reports success flags.
     pub fn has_success(&self) -> bool {
         self.runs
             .iter()
             .any(|(_, r)| r.successes.iter().any(Option::is_some))
     }
+}
+
+/// See [`ConfigResult::kinematics`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KinematicsSummary {
+    pub limits_hit_rate: Option<f64>,
+    pub initial: Option<psearch_core::Kinematics>,
+    pub final_peak_speed: Option<f64>,
+    pub final_peak_acceleration: Option<f64>,
 }
 
 /// Loads and validates every config (building one learner each) before any
@@ -313,14 +349,24 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
 pub const SUMMARY_HEADER: &str = "name,seeds,final_mean,final_std,rollouts_to_0.9,rollouts_to_0.95";
 pub const SUCCESS_HEADER: &str =
     "success_rate,rollouts_to_success_median,rollouts_to_success_q1,rollouts_to_success_q3";
+/// Columns for tasks that report the robot's limits (ball-in-cup, iiwa):
+/// the share of executed rollouts at the limits over all seeds, and the
+/// peaks of the commanded motion of the initial and (median over seeds)
+/// the final mean.
+pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median";
 
 /// Writes per-config curves, the summary table and the comparison plot.
 pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
     let any_success = results.iter().any(ConfigResult::has_success);
+    let any_limits = results.iter().any(ConfigResult::has_limits);
     let mut summary = String::from(SUMMARY_HEADER);
     if any_success {
         summary += ",";
         summary += SUCCESS_HEADER;
+    }
+    if any_limits {
+        summary += ",";
+        summary += LIMITS_HEADER;
     }
     summary += "\n";
     let mut curves = Vec::new();
@@ -381,6 +427,18 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
                 num(quantile(&at, 0.5)),
                 num(quantile(&at, 0.25)),
                 num(quantile(&at, 0.75))
+            );
+        }
+        if any_limits {
+            let k = r.kinematics();
+            let _ = write!(
+                summary,
+                ",{},{},{},{},{}",
+                num(k.limits_hit_rate),
+                num(k.initial.map(|k| k.peak_speed)),
+                num(k.initial.map(|k| k.peak_acceleration)),
+                num(k.final_peak_speed),
+                num(k.final_peak_acceleration)
             );
         }
         summary += "\n";

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Convergence;
 use crate::traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
-use crate::{Error, Outcome, Result, Rollout, Trajectory, rollout_rng};
+use crate::{Error, Kinematics, Outcome, Result, Rollout, Trajectory, rollout_rng};
 
 /// The loop's own settings (validated once, in [`LoopSettings::validated`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -102,6 +102,25 @@ pub struct RunRecord {
     /// Rollout index at which the `stop_after_successes`-th consecutive
     /// success happened, if it did.
     pub success_at: Option<usize>,
+    /// Whether each rollout's execution reached the robot's limits, for
+    /// tasks whose measurement reports a boolean `limits_hit`.
+    #[serde(default)]
+    pub limits_hit: Vec<Option<bool>>,
+    /// Peaks of the commanded motion of the initial and of the final mean.
+    #[serde(default)]
+    pub initial_kinematics: Option<Kinematics>,
+    #[serde(default)]
+    pub final_kinematics: Option<Kinematics>,
+}
+
+impl RunRecord {
+    /// The share of executed rollouts that reached the robot's limits
+    /// (`None` when the task does not report it).
+    pub fn limits_hit_rate(&self) -> Option<f64> {
+        let known: Vec<bool> = self.limits_hit.iter().filter_map(|x| *x).collect();
+        (!known.is_empty())
+            .then(|| known.iter().filter(|x| **x).count() as f64 / known.len() as f64)
+    }
 }
 
 /// The live loop: settings, the four components and the state.
@@ -378,6 +397,7 @@ impl Learner {
             self.policy.steps(),
             self.explorer.covariance().clone(),
         )?;
+        rollout.exploration = &rollout.theta - &self.state.theta;
         rollout.stats = self.updater.prepare(&rollout, self.policy.basis())?;
 
         let success = rollout.success == Some(true);
@@ -509,6 +529,28 @@ impl Learner {
             final_theta: self.state.theta.clone(),
             stop: self.state.stopped,
             success_at,
+            limits_hit: rollouts
+                .iter()
+                .map(|r| r.measurement.get("limits_hit").and_then(|v| v.as_bool()))
+                .collect(),
+            initial_kinematics: self.kinematics(&self.policy.initial_theta()),
+            final_kinematics: self.kinematics(&self.state.theta),
         }
+    }
+
+    /// Peaks of the commanded motion of `theta` as the task measures them
+    /// (its measurement's `peak_commanded_speed` and
+    /// `peak_commanded_acceleration`), for simulated tasks that report them;
+    /// a robot is never moved for this.
+    pub fn kinematics(&self, theta: &DVector<f64>) -> Option<Kinematics> {
+        let mut task = self.task.try_clone()?;
+        let mut traj = self.policy.new_trajectory();
+        self.policy.rollout_into(theta, &mut traj).ok()?;
+        let out = task.execute(&traj, self.state.rollouts.len()).ok()?;
+        let get = |key: &str| out.measurement.get(key).and_then(|v| v.as_f64());
+        Some(Kinematics {
+            peak_speed: get("peak_commanded_speed")?,
+            peak_acceleration: get("peak_commanded_acceleration")?,
+        })
     }
 }

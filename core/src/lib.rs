@@ -22,7 +22,7 @@ pub use episodic::{Learner, LoopSettings, LoopState, Proposal, RunRecord, StopRe
 pub use error::{Error, Result};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
 pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
-pub use trajectory::Trajectory;
+pub use trajectory::{Kinematics, Trajectory};
 
 /// Re-exported so components and tests name the same versions.
 pub use nalgebra;

@@ -161,6 +161,10 @@ pub struct Rollout {
     pub measurement: serde_json::Value,
     /// The exploration covariance Sigma_j this rollout was sampled with.
     pub covariance: Covariance,
+    /// The exploration eps_j it was sampled with: theta_j minus the mean it
+    /// was sampled around (zero for an evaluation of the mean).
+    #[serde(default)]
+    pub exploration: DVector<f64>,
     /// The updater's precomputed statistics.
     pub stats: RolloutStats,
 }
@@ -196,6 +200,7 @@ impl Rollout {
             success: outcome.success,
             measurement: outcome.measurement,
             covariance,
+            exploration: DVector::zeros(0),
             stats: RolloutStats::default(),
         })
     }

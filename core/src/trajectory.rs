@@ -1,4 +1,5 @@
 use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
 
 /// A desired trajectory sampled every `dt` seconds: one row per sample, one
 /// column per dimension. Sample `t` is the state after `t + 1` integration
@@ -34,4 +35,13 @@ impl Trajectory {
     pub fn time(&self, t: usize) -> f64 {
         (t + 1) as f64 * self.dt
     }
+
+}
+
+/// Peaks of a commanded motion, as a task measures it (m/s and m/s^2 for
+/// a Cartesian path).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Kinematics {
+    pub peak_speed: f64,
+    pub peak_acceleration: f64,
 }

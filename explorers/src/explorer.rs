@@ -23,6 +23,20 @@ pub fn lower_bound_eigenvalues(
     theta: &DVector<f64>,
     reused: &[&Rollout],
 ) -> Option<DVector<f64>> {
+    lower_bound_eigenvalues_with(cov, theta, reused, Noise::FromMean, |_| 1.0)
+}
+
+/// [`lower_bound_eigenvalues`] with eps_j chosen by `noise`, and each
+/// rollout's squared coordinates divided by `scale(j)`, the step-size factor
+/// it was sampled with (so the average estimates the shape of Sigma in
+/// units of that factor; 1 everywhere gives Eq. (8) exactly).
+pub fn lower_bound_eigenvalues_with(
+    cov: &Covariance,
+    theta: &DVector<f64>,
+    reused: &[&Rollout],
+    noise: Noise,
+    scale: impl Fn(&Rollout) -> f64,
+) -> Option<DVector<f64>> {
     let logs: Vec<f64> = reused.iter().map(|r| r.log_sum_q).collect();
     let w = relative_weights(&logs);
     let total: f64 = w.iter().sum();
@@ -34,14 +48,68 @@ pub fn lower_bound_eigenvalues(
         (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
     for (r, &wj) in reused.iter().zip(&w) {
         if wj > 0.0 {
-            r.theta.sub_to(theta, &mut eps);
+            match noise {
+                Noise::Sampled if r.exploration.len() == n => eps.copy_from(&r.exploration),
+                _ => r.theta.sub_to(theta, &mut eps),
+            }
             cov.to_eigenbasis_into(&eps, &mut coords);
+            let f = wj / scale(r);
             for (l, c) in lambda.iter_mut().zip(coords.iter()) {
-                *l += wj * c * c;
+                *l += f * c * c;
             }
         }
     }
     Some(lambda / total)
+}
+
+/// Which eps_j Eq. (6)/(8) average.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Noise {
+    /// theta_j - theta_k, from the current mean (the equations as written,
+    /// and Kober's PoWER code).
+    #[default]
+    FromMean,
+    /// The exploration rollout j was actually sampled with ("the
+    /// exploration in the previous rollouts"). When one rollout dominates
+    /// the weights (ball-in-cup's exp(-alpha d^2)) and PoWER has just moved
+    /// the mean onto it, FromMean measures ~0 for it and Lambda collapses;
+    /// the sampled noise keeps what that rollout's exploration was.
+    Sampled,
+}
+
+/// Rechenberg's 1/5 success rule on the overall scale of Sigma: after
+/// every update, x gain^4 if the newest rollout is the best reused one,
+/// / gain otherwise (the scale settles where one rollout in five is a new
+/// best). Eq. (8) then estimates only the shape (see
+/// [`lower_bound_eigenvalues_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum StepSize {
+    SuccessRule {
+        #[serde(default = "d_gain")]
+        gain: f64,
+    },
+}
+
+fn d_gain() -> f64 {
+    1.2
+}
+
+impl StepSize {
+    fn validate(&self) -> Result<()> {
+        match *self {
+            StepSize::SuccessRule { gain } => {
+                if !(gain.is_finite() && gain > 1.0) {
+                    return Err(Error::param(
+                        "step_size.gain",
+                        format!("must be a finite number > 1, got {gain}"),
+                    ));
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// A beta_k schedule for `correlated` exploration (k: rollouts so far).
@@ -102,6 +170,8 @@ pub enum Rule {
     /// Eq. (6)/(8), clamped to [low, high] x the initial eigenvalues.
     LowerBound {
         clamp: [f64; 2],
+        noise: Noise,
+        step_size: Option<StepSize>,
     },
 }
 
@@ -112,6 +182,10 @@ pub struct EigenExplorer {
     pub initial: Covariance,
     pub current: Covariance,
     pub rule: Rule,
+    /// The step-size factor of [`StepSize`] (1 without one).
+    scale: f64,
+    /// The factor each rollout so far was sampled with, by index.
+    sampled_scale: Vec<f64>,
 }
 
 impl EigenExplorer {
@@ -120,6 +194,8 @@ impl EigenExplorer {
             current: initial.clone(),
             initial,
             rule,
+            scale: 1.0,
+            sampled_scale: Vec::new(),
         }
     }
 }
@@ -137,7 +213,11 @@ impl Explorer for EigenExplorer {
             // evaluation of the mean alone (rollout 0) carries none and would
             // collapse Lambda to its floor before anything was explored.
             Rule::LowerBound { .. } if !ctx.reused.iter().any(|r| r.explored) => return Ok(()),
-            Rule::LowerBound { clamp: [lo, hi] } => {
+            Rule::LowerBound {
+                clamp: [lo, hi],
+                noise,
+                step_size,
+            } => {
                 if ctx.theta.len() != self.current.n_params() {
                     return Err(Error::Dimension {
                         what: "explorer: theta".into(),
@@ -145,10 +225,37 @@ impl Explorer for EigenExplorer {
                         got: ctx.theta.len(),
                     });
                 }
-                match lower_bound_eigenvalues(&self.current, ctx.theta, ctx.reused) {
-                    None => return Ok(()),
-                    Some(l) => l.zip_map(self.initial.lambda(), |v, l0| v.clamp(lo * l0, hi * l0)),
-                }
+                // Every rollout since the last update was sampled with the
+                // current factor.
+                let factor = self.scale;
+                self.sampled_scale.resize(ctx.rollouts_done, factor);
+                let sampled = &self.sampled_scale;
+                let per_rollout = |r: &Rollout| sampled.get(r.index).copied().unwrap_or(factor);
+                let Some(shape) = lower_bound_eigenvalues_with(
+                    &self.current,
+                    ctx.theta,
+                    ctx.reused,
+                    noise,
+                    per_rollout,
+                ) else {
+                    return Ok(());
+                };
+                let next = match step_size {
+                    None => 1.0,
+                    Some(StepSize::SuccessRule { gain }) => {
+                        let newest = ctx.rollouts_done.checked_sub(1);
+                        let success = ctx.reused.first().map(|r| Some(r.index)) == Some(newest);
+                        let f = if success { gain.powi(4) } else { 1.0 / gain };
+                        // Only Lambda is clamped: the factor may run past the
+                        // clamp to make up for a shape that Eq. (8) shrinks
+                        // (within 1e+-9, so it always stays finite).
+                        (factor * f).clamp(1e-9, 1e9)
+                    }
+                };
+                let l = shape.zip_map(self.initial.lambda(), |v, l0| (next * v).clamp(lo * l0, hi * l0));
+                self.current = self.current.with_lambda(l)?;
+                self.scale = next;
+                return Ok(());
             }
         };
         self.current = self.current.with_lambda(lambda)?;
@@ -246,7 +353,11 @@ impl ExplorerConfig for DiagonalAdaptive {
         let cov = diagonal_start(self.variance, &self.variances, policy)?;
         Ok(Box::new(EigenExplorer::new(
             cov,
-            Rule::LowerBound { clamp },
+            Rule::LowerBound {
+                clamp,
+                noise: Noise::FromMean,
+                step_size: None,
+            },
         )))
     }
 }
@@ -310,6 +421,16 @@ pub struct EigenLambda {
     /// Each eigenvalue stays within [low, high] x its initial value.
     #[serde(default = "d_eigen_clamp")]
     pub clamp: [f64; 2],
+    /// Which eps Eq. (8) averages (default: from the current mean).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub noise: Noise,
+    /// A step-size rule for the overall scale (default: none, Eq. (8) alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_size: Option<StepSize>,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 #[typetag::serde(name = "eigen-lambda")]
@@ -321,10 +442,17 @@ impl ExplorerConfig for EigenLambda {
     ) -> Result<Box<dyn Explorer>> {
         check::positive("beta_0", self.beta_0)?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
+        if let Some(s) = &self.step_size {
+            s.validate()?;
+        }
         let cov = scaled_r_inverse(policy, self.beta_0)?;
         Ok(Box::new(EigenExplorer::new(
             cov,
-            Rule::LowerBound { clamp },
+            Rule::LowerBound {
+                clamp,
+                noise: self.noise,
+                step_size: self.step_size,
+            },
         )))
     }
 }

@@ -21,7 +21,7 @@ pub mod smoothness;
 
 pub use explorer::{
     Correlated, DiagonalAdaptive, DiagonalConstant, EigenExplorer, EigenLambda, Rule, Schedule,
-    lower_bound_eigenvalues, scaled_r_inverse,
+    Noise, StepSize, lower_bound_eigenvalues, lower_bound_eigenvalues_with, scaled_r_inverse,
 };
 pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};
 pub use smoothness::{second_difference, smoothness_metric};

@@ -46,18 +46,30 @@ pub enum WeightForm {
 pub struct PowerConfig {
     #[serde(default)]
     pub weights: WeightForm,
+    /// kappa: weight of the search distribution N(theta, Sigma) as a prior
+    /// on the new mean, in rewarded steps of the best rollout (full W_t only).
+    #[serde(default = "default_prior_weight")]
+    pub prior_weight: f64,
+}
+
+fn default_prior_weight() -> f64 {
+    1.0
 }
 
 #[typetag::serde(name = "power")]
 impl UpdaterConfig for PowerConfig {
     fn build(&self, _ctx: &BuildContext) -> Result<Box<dyn Updater>> {
-        Ok(Box::new(Power::new(self.weights)))
+        crate::error::check::non_negative("prior_weight", self.prior_weight)?;
+        let mut p = Power::new(self.weights);
+        p.prior_weight = self.prior_weight;
+        Ok(Box::new(p))
     }
 }
 
 #[derive(Debug, Clone)]
 pub struct Power {
     pub form: WeightForm,
+    pub prior_weight: f64,
     /// Scratch for the weighted basis (steps x kernels), reused across rollouts.
     scratch: DMatrix<f64>,
     /// (Phi Psi_d)^2 elementwise, per dimension, for the basis and
@@ -78,6 +90,7 @@ impl Power {
     pub fn new(form: WeightForm) -> Self {
         Power {
             form,
+            prior_weight: 0.0,
             scratch: DMatrix::zeros(0, 0),
             projections: None,
         }
@@ -155,6 +168,30 @@ fn quadratic_forms(
             *o += l * x;
         }
     }
+}
+
+/// The step of block d with the prior N(theta, Sigma / kappa) on the new
+/// mean: in whitened coordinates (B = Psi_d Lambda_d^1/2, M = B^T A B),
+/// step = B (M + kappa I)^-1 B^T r.
+fn map_step(
+    a: &DMatrix<f64>,
+    r: &DVector<f64>,
+    cov: &Covariance,
+    d: usize,
+    kappa: f64,
+) -> Result<DVector<f64>> {
+    let k = cov.kernels();
+    let sqrt_l = cov.lambda_block(d).map(f64::sqrt);
+    let b = match cov.psi(d) {
+        Some(p) => DMatrix::from_fn(k, k, |i, j| p[(i, j)] * sqrt_l[j]),
+        None => DMatrix::from_diagonal(&sqrt_l),
+    };
+    let mut m = b.tr_mul(a) * &b;
+    for i in 0..k {
+        m[(i, i)] += kappa;
+    }
+    let x = linalg::solve_psd(&m, &b.tr_mul(r), "PoWER's whitened sum_j G_j + kappa I")?;
+    Ok(b * x)
 }
 
 impl Updater for Power {
@@ -292,7 +329,11 @@ impl Updater for Power {
                 }
                 let theta_d = theta.rows(d * k, k);
                 rhs -= &lhs * theta_d;
-                let step = linalg::solve_psd(&lhs, &rhs, "PoWER's sum_j G_j")?;
+                let step = if self.prior_weight > 0.0 {
+                    map_step(&lhs, &rhs, cov, d, self.prior_weight)?
+                } else {
+                    linalg::solve_psd(&lhs, &rhs, "PoWER's sum_j G_j")?
+                };
                 let mut out = next.rows_mut(d * k, k);
                 out += step;
             }
