@@ -95,6 +95,10 @@ enum Command {
         /// array; combine the shards' folders with `psearch merge`.
         #[arg(long, value_name = "I/N")]
         shard: Option<psearch::sweep::Shard>,
+        /// Run every config at each value of a key (repeatable: the product of all grids),
+        /// e.g. `--grid explorer.beta_0=[2e-7,2e-6,2e-5]`. One summary row per (config, point).
+        #[arg(long = "grid", value_name = "KEY=[V,...]")]
+        grid: Vec<psearch::sweep::GridAxis>,
     },
     /// Combine sweep folders (the shards of one sweep) into one sweep's tables and plot.
     Merge {
@@ -266,6 +270,7 @@ fn real_main() -> Result<()> {
             overrides,
             threads,
             shard,
+            grid,
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
@@ -279,6 +284,7 @@ fn real_main() -> Result<()> {
                     seeds,
                     out: out.clone(),
                     overrides,
+                    grid,
                     progress,
                     shard,
                 },

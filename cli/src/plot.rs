@@ -133,3 +133,88 @@ pub fn learning_curves(
         .map_err(|e| plot_error(path, e))?;
     root.present().map_err(|e| plot_error(path, e))
 }
+
+/// One line per labelled series of (x, y) points into an SVG at `path`, x
+/// on a log axis when every x is positive and they span at least 100x.
+pub fn grid_lines(
+    path: &Path,
+    x_label: &str,
+    y_label: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    if !register_font() {
+        return Err(plot_error(
+            path,
+            "the shipped font cli/assets/DejaVuSans.ttf does not parse",
+        ));
+    }
+    let xs = lines.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+    let (xmin, xmax) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    let ys = lines.iter().flat_map(|(_, p)| p.iter().map(|q| q.1));
+    let (ymin, ymax) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
+    if !(xmin.is_finite() && xmax.is_finite() && ymin.is_finite() && ymax.is_finite()) {
+        return Ok(());
+    }
+    let (ylo, yhi) = (ymin.min(0.0), ymax.max(1.0));
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let log = xmin > 0.0 && xmax >= 100.0 * xmin;
+    let caption = format!("{y_label} against {x_label}");
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .caption(&caption, ("sans-serif", 22))
+        .margin(24)
+        .x_label_area_size(46)
+        .y_label_area_size(64);
+    macro_rules! draw {
+        ($chart:expr) => {{
+            let mut chart = $chart.map_err(|e| plot_error(path, e))?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .x_label_formatter(&|x| format!("{x:e}"))
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(|e| plot_error(path, e))?;
+            for (i, (name, pts)) in lines.iter().enumerate() {
+                let color = COLORS[i % COLORS.len()];
+                let mut pts = pts.clone();
+                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+                    .map_err(|e| plot_error(path, e))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+                    });
+                chart
+                    .draw_series(pts.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                    .map_err(|e| plot_error(path, e))?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 15))
+                .draw()
+                .map_err(|e| plot_error(path, e))?;
+        }};
+    }
+    let pad = 0.05 * (yhi - ylo);
+    if log {
+        draw!(builder.build_cartesian_2d(
+            ((xmin / 1.5)..(xmax * 1.5)).log_scale(),
+            (ylo - pad)..(yhi + pad)
+        ));
+    } else {
+        let xpad = 0.05 * (xmax - xmin).max(1e-12 * xmax.abs()).max(1e-300);
+        draw!(builder.build_cartesian_2d((xmin - xpad)..(xmax + xpad), (ylo - pad)..(yhi + pad)));
+    }
+    root.present().map_err(|e| plot_error(path, e))
+}

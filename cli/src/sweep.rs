@@ -27,6 +27,9 @@ pub struct SweepOptions {
     pub seeds: u64,
     pub out: PathBuf,
     pub overrides: Vec<String>,
+    /// `KEY=[v1, v2, ...]`: every config runs at every point of the
+    /// product of these value lists.
+    pub grid: Vec<GridAxis>,
     pub progress: bool,
     /// Run only shard I of N (1-based): the jobs j = I-1, I-1+N, ... of the
     /// (config, seed) list in config-then-seed order.
@@ -55,12 +58,65 @@ impl std::str::FromStr for Shard {
     }
 }
 
+/// One `--grid KEY=[v1, v2, ...]`: a dotted config key and its values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridAxis {
+    pub key: String,
+    pub values: Vec<toml::Value>,
+}
+
+impl std::str::FromStr for GridAxis {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let bad = |why: &str| format!("`{s}`: {why} (expected KEY=[v1, v2, ...])");
+        let (key, raw) = s.split_once('=').ok_or_else(|| bad("no `=`"))?;
+        let key = key.trim();
+        if key.is_empty() || key.split('.').any(str::is_empty) {
+            return Err(bad("empty key"));
+        }
+        let doc: toml::Table = toml::from_str(&format!("v = {}", raw.trim()))
+            .map_err(|e| bad(&format!("the values are not a TOML array: {}", e.message())))?;
+        let values = match doc.get("v") {
+            Some(toml::Value::Array(a)) if !a.is_empty() => a.clone(),
+            Some(toml::Value::Array(_)) => return Err(bad("no values")),
+            _ => return Err(bad("the values are not a TOML array")),
+        };
+        Ok(GridAxis {
+            key: key.to_string(),
+            values,
+        })
+    }
+}
+
+/// A grid value as it appears in run names and table cells: numbers in
+/// their shortest exact form (2e-7), strings bare.
+pub fn grid_label(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Float(f) => format!("{f:?}"),
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// The grid point of one row: the config it came from and its values, one
+/// per `Manifest::grid_keys`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GridPoint {
+    pub config: String,
+    pub values: Vec<String>,
+}
+
 /// What a sweep folder holds: which configs and seeds, and which shard.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
     pub names: Vec<String>,
     pub seeds: u64,
     pub shard: Option<Shard>,
+    /// For a grid sweep: the keys, and each name's grid point.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub grid_keys: Vec<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub grid_points: Vec<GridPoint>,
 }
 
 /// One run's result as stored in DIR/runs/NAME/seed-S.json.
@@ -133,22 +189,73 @@ pub struct KinematicsSummary {
 /// Loads and validates every config (building one learner each) before any
 /// run starts.
 pub fn load_all(configs: &[PathBuf], overrides: &[String]) -> Result<Vec<LoadedExperiment>> {
+    Ok(load_grid(configs, overrides, &[])?.0)
+}
+
+/// [`load_all`] at every point of the grid (config-major, the last axis
+/// fastest). A grid point's name is `NAME@KEY=VALUE,...`.
+pub fn load_grid(
+    configs: &[PathBuf],
+    overrides: &[String],
+    grid: &[GridAxis],
+) -> Result<(Vec<LoadedExperiment>, Vec<GridPoint>)> {
+    let mut points: Vec<Vec<&toml::Value>> = vec![Vec::new()];
+    for axis in grid {
+        points = points
+            .into_iter()
+            .flat_map(|p| {
+                axis.values.iter().map(move |v| {
+                    let mut q = p.clone();
+                    q.push(v);
+                    q
+                })
+            })
+            .collect();
+    }
     let mut names = BTreeSet::new();
     let mut loaded = Vec::new();
+    let mut labels = Vec::new();
     for path in configs {
-        let l = Experiment::load(path, overrides)?;
-        l.experiment
-            .build(&l.context)
-            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-        if !names.insert(l.name()) {
-            return Err(Error::Config(format!(
-                "two configs are named `{}` (set `name` in one of them)",
-                l.name()
-            )));
+        for point in &points {
+            let mut all = overrides.to_vec();
+            all.extend(
+                grid.iter()
+                    .zip(point)
+                    .map(|(a, v)| format!("{}={v}", a.key)),
+            );
+            let mut l = Experiment::load(path, &all)?;
+            let values: Vec<String> = point.iter().map(|v| grid_label(v)).collect();
+            let config = l.name();
+            if !grid.is_empty() {
+                let tags: Vec<String> = grid
+                    .iter()
+                    .zip(&values)
+                    .map(|(a, v)| format!("{}={v}", a.key))
+                    .collect();
+                l.experiment.name = Some(format!("{config}@{}", tags.join(",")));
+            }
+            l.experiment.build(&l.context).map_err(|e| {
+                let at = if grid.is_empty() {
+                    String::new()
+                } else {
+                    format!(" at {}", l.name())
+                };
+                Error::Config(format!("{}{at}: {e}", path.display()))
+            })?;
+            if !names.insert(l.name()) {
+                return Err(Error::Config(format!(
+                    "two configs are named `{}` (set `name` in one of them)",
+                    l.name()
+                )));
+            }
+            labels.push(GridPoint { config, values });
+            loaded.push(l);
         }
-        loaded.push(l);
     }
-    Ok(loaded)
+    if grid.is_empty() {
+        labels.clear();
+    }
+    Ok((loaded, labels))
 }
 
 /// Runs every (config, seed) job.
@@ -201,18 +308,20 @@ pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResul
     if opts.seeds == 0 {
         return Err(Error::param("--seeds", "must be at least 1"));
     }
-    let loaded = load_all(configs, &opts.overrides)?;
+    let (loaded, grid_points) = load_grid(configs, &opts.overrides, &opts.grid)?;
     create_dir(&opts.out)?;
     let results = run_all(&loaded, opts.seeds, opts.shard, opts.progress);
     let manifest = Manifest {
         names: loaded.iter().map(LoadedExperiment::name).collect(),
         seeds: opts.seeds,
         shard: opts.shard,
+        grid_keys: opts.grid.iter().map(|a| a.key.clone()).collect(),
+        grid_points,
     };
     write_runs(&opts.out, &manifest, &results)?;
     // A shard holds part of the sweep: `psearch merge` writes the tables.
     if opts.shard.is_none() {
-        write_results(&opts.out, &results)?;
+        write_results(&opts.out, &results, &manifest)?;
     }
     Ok(results)
 }
@@ -268,6 +377,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
         if let Some(first) = &manifest
             && (first.names != m.names
                 || first.seeds != m.seeds
+                || first.grid_points != m.grid_points
                 || first.shard.map(|s| s.count) != m.shard.map(|s| s.count))
         {
             return Err(Error::Config(format!(
@@ -334,15 +444,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
         }
     }
     create_dir(out)?;
-    write_runs(
-        out,
-        &Manifest {
-            shard: None,
-            ..manifest
-        },
-        &results,
-    )?;
-    write_results(out, &results)?;
+    let manifest = Manifest {
+        shard: None,
+        ..manifest
+    };
+    write_runs(out, &manifest, &results)?;
+    write_results(out, &results, &manifest)?;
     Ok(results)
 }
 
@@ -355,11 +462,22 @@ pub const SUCCESS_HEADER: &str =
 /// the final mean.
 pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median";
 
-/// Writes per-config curves, the summary table and the comparison plot.
-pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
+/// Writes per-config curves, the summary table and the comparison plot
+/// (and for a grid sweep, DIR/grid.svg: success rate or final return
+/// against the first grid key's value).
+pub fn write_results(out: &Path, results: &[ConfigResult], manifest: &Manifest) -> Result<()> {
     let any_success = results.iter().any(ConfigResult::has_success);
     let any_limits = results.iter().any(ConfigResult::has_limits);
-    let mut summary = String::from(SUMMARY_HEADER);
+    let grid = !manifest.grid_keys.is_empty() && manifest.grid_points.len() == results.len();
+    let mut summary = String::from("name");
+    if grid {
+        summary += ",config";
+        for k in &manifest.grid_keys {
+            summary += ",";
+            summary += k;
+        }
+    }
+    summary += &SUMMARY_HEADER["name".len()..];
     if any_success {
         summary += ",";
         summary += SUCCESS_HEADER;
@@ -370,7 +488,7 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
     }
     summary += "\n";
     let mut curves = Vec::new();
-    for r in results {
+    for (row, r) in results.iter().enumerate() {
         let dir = out.join(&r.name);
         create_dir(&dir)?;
         let curve = r.curve();
@@ -399,10 +517,18 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
                 .map(|k| k.to_string())
                 .unwrap_or_default()
         };
+        let mut name = r.name.clone();
+        if grid {
+            let p = &manifest.grid_points[row];
+            name += &format!(",{}", p.config);
+            for v in &p.values {
+                name += &format!(",{v}");
+            }
+        }
         let _ = write!(
             summary,
             "{},{},{},{},{},{}",
-            r.name,
+            name,
             r.runs.len(),
             num(fin.map(|s| s.mean)),
             num(fin.map(|s| s.std)),
@@ -445,6 +571,9 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
         curves.push((r.name.clone(), curve));
     }
     write_atomic(&out.join("summary.csv"), summary)?;
+    if grid {
+        grid_plot(out, results, manifest, any_success)?;
+    }
     let series: Vec<Series<'_>> = curves
         .iter()
         .map(|(n, c)| Series { name: n, curve: c })
@@ -455,4 +584,38 @@ pub fn write_results(out: &Path, results: &[ConfigResult]) -> Result<()> {
         "return",
         &series,
     )
+}
+
+/// DIR/grid.svg: one line per config (and values of the other grid keys),
+/// success rate (or the final mean return) against the first key's value.
+fn grid_plot(
+    out: &Path,
+    results: &[ConfigResult],
+    manifest: &Manifest,
+    any_success: bool,
+) -> Result<()> {
+    let mut lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for (r, p) in results.iter().zip(&manifest.grid_points) {
+        let Ok(x) = p.values[0].parse::<f64>() else {
+            return Ok(()); // a non-numeric first key: no plot
+        };
+        let y = if any_success {
+            let n = r.runs.iter().filter(|(_, rec)| rec.success_at.is_some()).count();
+            (!r.runs.is_empty()).then(|| n as f64 / r.runs.len() as f64)
+        } else {
+            let finals: Vec<f64> = r.runs.iter().filter_map(|(_, rec)| rec.returns.last().copied()).collect();
+            (!finals.is_empty()).then(|| spread(&finals).mean)
+        };
+        let Some(y) = y else { continue };
+        let mut label = p.config.clone();
+        for (k, v) in manifest.grid_keys.iter().zip(&p.values).skip(1) {
+            label += &format!(" {k}={v}");
+        }
+        match lines.iter_mut().find(|(l, _)| *l == label) {
+            Some((_, pts)) => pts.push((x, y)),
+            None => lines.push((label, vec![(x, y)])),
+        }
+    }
+    let y_label = if any_success { "success rate" } else { "final mean return" };
+    crate::plot::grid_lines(&out.join("grid.svg"), &manifest.grid_keys[0], y_label, &lines)
 }
