@@ -460,6 +460,8 @@ fn sampled_eps_have_the_configured_covariance() {
     let eig = EigenLambda {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
+        noise: Default::default(),
+        step_size: None,
     }
     .build(&p2, &ctx)
     .unwrap();
@@ -475,6 +477,8 @@ fn sampled_eps_have_the_configured_covariance() {
     let eig = EigenLambda {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
+        noise: Default::default(),
+        step_size: None,
     }
     .build(&ijspeert(1, 10), &ctx)
     .unwrap();
@@ -492,6 +496,8 @@ fn sampled_eps_have_the_configured_covariance() {
     let l0 = EigenLambda {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
+        noise: Default::default(),
+        step_size: None,
     }
     .build(&ijspeert(1, 10), &ctx)
     .unwrap()

@@ -544,6 +544,8 @@ fn closed_form_and_lower_bound_on_the_benchmark_basis() {
     let explorer = EigenLambda {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
+        noise: Default::default(),
+        step_size: None,
     }
     .build(&policy, &BuildContext::default())
     .unwrap();
@@ -794,7 +796,7 @@ proptest! {
         let policy = ijspeert(dims, k);
         let clamp = [clamp.0, clamp.1];
         let mut explorer: Box<dyn Explorer> = if eigen {
-            EigenLambda { beta_0: variance, clamp }.build(&policy, &BuildContext::default()).unwrap()
+            EigenLambda { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&policy, &BuildContext::default()).unwrap()
         } else {
             let variances = per_parameter.map(|v| v[..dims * k].to_vec());
             DiagonalAdaptive { variance, variances, clamp }.build(&policy, &BuildContext::default()).unwrap()

@@ -158,7 +158,11 @@ impl ConfigResult {
                 hit += usize::from(*h);
             }
         }
-        let finals: Vec<_> = self.runs.iter().filter_map(|(_, r)| r.final_kinematics).collect();
+        let finals: Vec<_> = self
+            .runs
+            .iter()
+            .filter_map(|(_, r)| r.final_kinematics)
+            .collect();
         let speeds: Vec<f64> = finals.iter().map(|k| k.peak_speed).collect();
         let accels: Vec<f64> = finals.iter().map(|k| k.peak_acceleration).collect();
         KinematicsSummary {
@@ -166,6 +170,7 @@ impl ConfigResult {
             initial: self.runs.iter().find_map(|(_, r)| r.initial_kinematics),
             final_peak_speed: quantile(&speeds, 0.5),
             final_peak_acceleration: quantile(&accels, 0.5),
+            final_peak_speed_max: quantile(&speeds, 1.0),
         }
     }
 
@@ -184,6 +189,7 @@ pub struct KinematicsSummary {
     pub initial: Option<psearch_core::Kinematics>,
     pub final_peak_speed: Option<f64>,
     pub final_peak_acceleration: Option<f64>,
+    pub final_peak_speed_max: Option<f64>,
 }
 
 /// Loads and validates every config (building one learner each) before any
@@ -460,7 +466,7 @@ pub const SUCCESS_HEADER: &str =
 /// the share of executed rollouts at the limits over all seeds, and the
 /// peaks of the commanded motion of the initial and (median over seeds)
 /// the final mean.
-pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median";
+pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median,final_peak_speed_max";
 
 /// Writes per-config curves, the summary table and the comparison plot
 /// (and for a grid sweep, DIR/grid.svg: success rate or final return
@@ -559,12 +565,13 @@ pub fn write_results(out: &Path, results: &[ConfigResult], manifest: &Manifest) 
             let k = r.kinematics();
             let _ = write!(
                 summary,
-                ",{},{},{},{},{}",
+                ",{},{},{},{},{},{}",
                 num(k.limits_hit_rate),
                 num(k.initial.map(|k| k.peak_speed)),
                 num(k.initial.map(|k| k.peak_acceleration)),
                 num(k.final_peak_speed),
-                num(k.final_peak_acceleration)
+                num(k.final_peak_acceleration),
+                num(k.final_peak_speed_max)
             );
         }
         summary += "\n";
@@ -600,10 +607,18 @@ fn grid_plot(
             return Ok(()); // a non-numeric first key: no plot
         };
         let y = if any_success {
-            let n = r.runs.iter().filter(|(_, rec)| rec.success_at.is_some()).count();
+            let n = r
+                .runs
+                .iter()
+                .filter(|(_, rec)| rec.success_at.is_some())
+                .count();
             (!r.runs.is_empty()).then(|| n as f64 / r.runs.len() as f64)
         } else {
-            let finals: Vec<f64> = r.runs.iter().filter_map(|(_, rec)| rec.returns.last().copied()).collect();
+            let finals: Vec<f64> = r
+                .runs
+                .iter()
+                .filter_map(|(_, rec)| rec.returns.last().copied())
+                .collect();
             (!finals.is_empty()).then(|| spread(&finals).mean)
         };
         let Some(y) = y else { continue };
@@ -616,6 +631,15 @@ fn grid_plot(
             None => lines.push((label, vec![(x, y)])),
         }
     }
-    let y_label = if any_success { "success rate" } else { "final mean return" };
-    crate::plot::grid_lines(&out.join("grid.svg"), &manifest.grid_keys[0], y_label, &lines)
+    let y_label = if any_success {
+        "success rate"
+    } else {
+        "final mean return"
+    };
+    crate::plot::grid_lines(
+        &out.join("grid.svg"),
+        &manifest.grid_keys[0],
+        y_label,
+        &lines,
+    )
 }

@@ -35,7 +35,6 @@ impl Trajectory {
     pub fn time(&self, t: usize) -> f64 {
         (t + 1) as f64 * self.dt
     }
-
 }
 
 /// Peaks of a commanded motion, as a task measures it (m/s and m/s^2 for

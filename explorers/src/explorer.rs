@@ -252,7 +252,9 @@ impl Explorer for EigenExplorer {
                         (factor * f).clamp(1e-9, 1e9)
                     }
                 };
-                let l = shape.zip_map(self.initial.lambda(), |v, l0| (next * v).clamp(lo * l0, hi * l0));
+                let l = shape.zip_map(self.initial.lambda(), |v, l0| {
+                    (next * v).clamp(lo * l0, hi * l0)
+                });
                 self.current = self.current.with_lambda(l)?;
                 self.scale = next;
                 return Ok(());

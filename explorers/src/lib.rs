@@ -20,8 +20,8 @@ pub mod pi_bb;
 pub mod smoothness;
 
 pub use explorer::{
-    Correlated, DiagonalAdaptive, DiagonalConstant, EigenExplorer, EigenLambda, Rule, Schedule,
-    Noise, StepSize, lower_bound_eigenvalues, lower_bound_eigenvalues_with, scaled_r_inverse,
+    Correlated, DiagonalAdaptive, DiagonalConstant, EigenExplorer, EigenLambda, Noise, Rule,
+    Schedule, StepSize, lower_bound_eigenvalues, lower_bound_eigenvalues_with, scaled_r_inverse,
 };
 pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};
 pub use smoothness::{second_difference, smoothness_metric};
