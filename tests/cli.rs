@@ -361,3 +361,99 @@ fn a_sweep_merged_from_3_shards_equals_the_unsharded_sweep() {
         stderr(&o)
     );
 }
+
+#[test]
+fn a_grid_sweep_has_a_row_per_point_with_its_value_and_limits_and_merges_from_shards() {
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig7/eigen-lambda-far.toml");
+    let cfg = cfg.to_str().unwrap();
+    let common = [
+        "--seeds",
+        "2",
+        "--set",
+        "rollouts=6",
+        "--grid",
+        "explorer.beta_0=[2e-7,2e-4]",
+    ];
+    let full = tmp("grid-full");
+    let mut args = vec!["sweep", cfg, "--out", full.to_str().unwrap()];
+    args.extend(common);
+    let o = psearch(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary = read(&full.join("summary.csv"));
+    let lines: Vec<&str> = summary.lines().collect();
+    assert!(
+        lines[0].starts_with("name,config,explorer.beta_0,seeds,")
+            && lines[0].contains(",limits_hit_rate,"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 3, "{summary}");
+    assert!(
+        lines[1].starts_with("eigen-lambda-far@explorer.beta_0=2e-7,eigen-lambda-far,2e-7,2,"),
+        "{}",
+        lines[1]
+    );
+    assert!(
+        lines[2].starts_with("eigen-lambda-far@explorer.beta_0=0.0002,eigen-lambda-far,0.0002,2,"),
+        "{}",
+        lines[2]
+    );
+    // The two points really ran with their own beta_0: different curves.
+    let curve = |p: &str| {
+        read(
+            &full
+                .join(format!("eigen-lambda-far@explorer.beta_0={p}"))
+                .join("runs.csv"),
+        )
+    };
+    assert_ne!(curve("2e-7"), curve("0.0002"));
+    assert!(read(&full.join("grid.svg")).contains("<svg"));
+
+    let mut dirs = Vec::new();
+    for i in 1..=2 {
+        let d = tmp(&format!("grid-shard-{i}"));
+        let shard = format!("{i}/2");
+        let mut args = vec![
+            "sweep",
+            cfg,
+            "--out",
+            d.to_str().unwrap(),
+            "--shard",
+            &shard,
+        ];
+        args.extend(common);
+        let o = psearch(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        dirs.push(d);
+    }
+    let merged = tmp("grid-merged");
+    let o = psearch(&[
+        "merge",
+        dirs[0].to_str().unwrap(),
+        dirs[1].to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(read(&merged.join("summary.csv")), summary);
+}
+
+#[test]
+fn a_malformed_grid_names_the_flag_and_the_problem() {
+    let o = psearch(&[
+        "sweep",
+        &fig3("correlated-updating"),
+        "--seeds",
+        "1",
+        "--out",
+        tmp("grid-bad").to_str().unwrap(),
+        "--grid",
+        "explorer.beta_0=[1,",
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("--grid") && e.contains("explorer.beta_0=[1,") && e.contains("TOML array"),
+        "{e}"
+    );
+}

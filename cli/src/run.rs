@@ -38,6 +38,15 @@ pub struct Summary {
     pub success_at: Option<usize>,
     pub successes: usize,
     pub wall_seconds: f64,
+    /// Share of executed rollouts at the robot's limits (tasks that report it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits_hit_rate: Option<f64>,
+    /// Peaks of the initial and final means' commanded motion, as the task
+    /// measures them (simulated tasks that report them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_kinematics: Option<psearch_core::Kinematics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_kinematics: Option<psearch_core::Kinematics>,
     pub final_theta: Vec<f64>,
     pub psearch_version: &'static str,
 }
@@ -67,6 +76,9 @@ impl Summary {
                 .filter(|s| **s == Some(true))
                 .count(),
             wall_seconds,
+            limits_hit_rate: record.limits_hit_rate(),
+            initial_kinematics: record.initial_kinematics,
+            final_kinematics: record.final_kinematics,
             final_theta: record.final_theta.iter().copied().collect(),
             psearch_version: env!("CARGO_PKG_VERSION"),
         }
