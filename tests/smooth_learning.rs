@@ -252,6 +252,28 @@ proptest! {
         prop_assert!(step_w.norm() <= bound * (1.0 + 1e-6) + 1e-9, "{} > {}", step_w.norm(), bound);
     }
 
+    /// With every lambda > 0 the MAP step is (A + kappa Sigma^-1)^-1 r,
+    /// A = sum_j w_j G_j, r = sum_j w_j G_j eps_j, from the equations.
+    #[test]
+    fn prior_step_is_the_map_closed_form(p in partial()) {
+        let s = step(&p);
+        let (b, m) = whitened(&p);
+        let b_inv = b.clone().try_inverse().unwrap();
+        let sigma_inv = b_inv.transpose() * &b_inv;
+        let mut a = DMatrix::zeros(p.k, p.k);
+        let mut r = DVector::zeros(p.k);
+        for ((w, mj), e) in m.iter().zip(&p.eps) {
+            let g = b_inv.transpose() * mj * &b_inv;
+            r += &g * e * *w;
+            a += g * *w;
+        }
+        let want = (a + sigma_inv * p.kappa).lu().solve(&r).unwrap();
+        // Compare in the whitened norm, where the problem is well scaled.
+        let err = (&b_inv * (&s - &want)).norm();
+        let size = (&b_inv * &want).norm();
+        prop_assert!(err <= 1e-6 * (size + 1e-12), "{err} vs {size}");
+    }
+
     /// Eq. (8) over equally rewarded rollouts, with the sampled noise, is the
     /// plain mean of the squared eigen-coordinates of what was sampled: in a
     /// direction selection does not act on, nothing pushes Lambda up or down.

@@ -276,7 +276,8 @@ pub fn finish(
     let seed = learner.settings().seed;
     let summary = Summary::new(name, seed, learner, wall, error);
     write_summary(out, &summary)?;
-    let returns = learner.record().returns;
+    // Not learner.record(): that re-executes the initial and final means.
+    let returns: Vec<f64> = learner.rollouts().iter().map(Rollout::ret).collect();
     if !returns.is_empty() {
         let curve: Vec<_> = returns.iter().map(|&r| spread(&[r])).collect();
         learning_curves(
