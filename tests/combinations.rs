@@ -1,7 +1,7 @@
 //! Every updater runs with every explorer through config alone, and bad
 //! values of the PI-squared components fail with errors naming the key.
 
-use psearch::{BuildContext, Experiment};
+use psearch::{BuildOptions, Experiment};
 
 const UPDATERS: [&str; 4] = [
     r#"type = "power""#,
@@ -42,11 +42,11 @@ fn every_updater_learns_with_every_explorer_from_config_alone() {
     psearch::link_components();
     for u in UPDATERS {
         for e in EXPLORERS {
-            let l = Experiment::parse(&config(u, e, 150), &[], BuildContext::default())
+            let l = Experiment::parse(&config(u, e, 150), &[], BuildOptions::default())
                 .unwrap_or_else(|err| panic!("{u} / {e}: {err}"));
             let mut learner = l.experiment.build(&l.context).unwrap();
             let record = learner
-                .run(|_| {})
+                .run(&mut ())
                 .unwrap_or_else(|err| panic!("{u} / {e}: {err}"));
             assert_eq!(record.returns.len(), 150);
             assert!(record.returns.iter().all(|r| r.is_finite()));
@@ -65,7 +65,7 @@ fn every_updater_learns_with_every_explorer_from_config_alone() {
 
 fn build_err(updater: &str, explorer: &str) -> String {
     psearch::link_components();
-    match Experiment::parse(&config(updater, explorer, 10), &[], BuildContext::default()) {
+    match Experiment::parse(&config(updater, explorer, 10), &[], BuildOptions::default()) {
         Err(e) => e.to_string(),
         Ok(l) => match l.experiment.build(&l.context) {
             Err(e) => e.to_string(),

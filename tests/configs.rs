@@ -1,9 +1,10 @@
 //! Every shipped config loads and builds; malformed configs fail with a
 //! message that names the file, the table or key, and the reason.
 
+use psearch::{BuildContext, LoopSettings};
 use std::path::{Path, PathBuf};
 
-use psearch::{BuildContext, Experiment};
+use psearch::{BuildOptions, Experiment};
 
 fn shipped_configs(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
@@ -31,13 +32,17 @@ fn every_shipped_config_loads_and_builds() {
         // be built offline (policy, explorer, updater) for those.
         let exp = &loaded.experiment;
         let policy = exp
-            .policy
-            .build(&loaded.context)
+            .build_policy(&loaded.context)
             .unwrap_or_else(|e| panic!("{}: {e}", c.display()));
         exp.explorer
-            .build(policy.as_ref(), &loaded.context)
+            .build(
+                &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT)
+                    .with_policy(policy.as_ref()),
+            )
             .unwrap_or_else(|e| panic!("{}: {e}", c.display()));
-        exp.updater.build(&loaded.context).unwrap();
+        exp.updater
+            .build(&BuildContext::new(&loaded.context, &LoopSettings::DEFAULT))
+            .unwrap();
         exp.settings().unwrap();
     }
     assert!(
@@ -62,7 +67,7 @@ type = "trajectory-fit"
 
 fn parse_err(text: &str, overrides: &[&str]) -> String {
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    match Experiment::parse(text, &o, BuildContext::default()) {
+    match Experiment::parse(text, &o, BuildOptions::default()) {
         Err(e) => e.to_string(),
         Ok(l) => match l.experiment.build(&l.context) {
             Err(e) => e.to_string(),
@@ -73,7 +78,7 @@ fn parse_err(text: &str, overrides: &[&str]) -> String {
 
 #[test]
 fn the_good_config_builds() {
-    let l = Experiment::parse(GOOD, &[], BuildContext::default()).unwrap();
+    let l = Experiment::parse(GOOD, &[], BuildOptions::default()).unwrap();
     l.experiment.build(&l.context).unwrap();
 }
 
@@ -126,14 +131,14 @@ fn overrides_are_validated_like_the_file() {
     let l = Experiment::parse(
         GOOD,
         &["explorer.variance=10".into(), "seed=9".into()],
-        BuildContext::default(),
+        BuildOptions::default(),
     )
     .unwrap();
     assert_eq!(l.experiment.seed, 9);
     assert!(
-        l.resolved_toml().contains("variance = 10"),
+        l.resolved_toml().unwrap().contains("variance = 10"),
         "{}",
-        l.resolved_toml()
+        l.resolved_toml().unwrap()
     );
 }
 

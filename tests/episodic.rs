@@ -2,11 +2,11 @@
 //! own would be), registered by typetag and chosen from TOML: a task that
 //! turns bad at a given rollout, and a run that must lose nothing.
 
+use psearch::BuildContext;
 use psearch::nalgebra::DVector;
-use psearch::run::{RunOptions, run};
+use psearch::run::{RunOptions, run_experiment};
 use psearch::{
-    BuildContext, Error, Experiment, Outcome, PolicyRepresentation, Result, Rewards, Task,
-    TaskConfig, Trajectory,
+    BuildOptions, Error, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory,
 };
 use serde::{Deserialize, Serialize};
 
@@ -21,11 +21,7 @@ struct FlakyConfig {
 
 #[typetag::serde(name = "test-flaky")]
 impl TaskConfig for FlakyConfig {
-    fn build(
-        &self,
-        _policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Task>> {
+    fn build(&self, __ctx: &BuildContext<'_>) -> Result<Box<dyn Task>> {
         Ok(Box::new(self.clone()))
     }
 }
@@ -64,7 +60,7 @@ value = {value}
 
 fn loaded(bad_at: usize, value: &str) -> psearch::config::LoadedExperiment {
     psearch::link_components();
-    Experiment::parse(&config(bad_at, value), &[], BuildContext::default()).unwrap()
+    Experiment::parse(&config(bad_at, value), &[], BuildOptions::default()).unwrap()
 }
 
 #[test]
@@ -101,13 +97,14 @@ fn run_writes_what_was_done_when_a_rollout_fails() {
     let learner = l.experiment.build(&l.context).unwrap();
     let out = std::env::temp_dir().join(format!("psearch-midway-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let err = run(
+    let err = run_experiment(
         &l,
         learner,
         &RunOptions {
             out: out.clone(),
             force: false,
             progress: false,
+            sync: None,
         },
     )
     .unwrap_err();
@@ -129,7 +126,7 @@ fn the_benchmark_loop_follows_its_protocol() {
     let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     let theta0 = learner.theta().clone();
-    learner.run(|_| {}).unwrap();
+    learner.run(&mut ()).unwrap();
     let r = learner.rollouts();
     assert_eq!(r.len(), 40);
     assert!(!r[0].explored && r[0].theta == theta0);
@@ -150,7 +147,7 @@ fn one_seed_one_curve() {
     let run_once = |seed: u64| {
         let l = Experiment::load(&path, &["rollouts=200".into(), format!("seed={seed}")]).unwrap();
         let mut learner = l.experiment.build(&l.context).unwrap();
-        learner.run(|_| {}).unwrap().returns
+        learner.run(&mut ()).unwrap().returns
     };
     assert_eq!(run_once(11), run_once(11));
     assert_ne!(run_once(11), run_once(12));
@@ -160,8 +157,8 @@ fn one_seed_one_curve() {
 // The README's "add your own component" explorer, verbatim in substance.
 mod shrinking {
     use psearch::{
-        AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, PolicyRepresentation,
-        Result, error::check, nalgebra::DVector,
+        AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, Result, error::check,
+        nalgebra::DVector,
     };
     use serde::{Deserialize, Serialize};
 
@@ -174,11 +171,8 @@ mod shrinking {
 
     #[typetag::serde(name = "shrinking")]
     impl ExplorerConfig for Shrinking {
-        fn build(
-            &self,
-            policy: &dyn PolicyRepresentation,
-            _: &BuildContext,
-        ) -> Result<Box<dyn Explorer>> {
+        fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+            let policy = ctx.policy()?;
             check::positive("variance", self.variance)?;
             let v = DVector::from_element(policy.n_params(), self.variance);
             let cov = Covariance::diagonal(policy.dims(), policy.kernels(), v)?;
@@ -202,11 +196,6 @@ mod shrinking {
             self.cov = self.cov.with_lambda(self.cov.lambda() * self.factor)?;
             Ok(())
         }
-        fn restore(&mut self, state: serde_json::Value) -> Result<()> {
-            self.cov =
-                serde_json::from_value(state).map_err(|e| psearch::Error::Config(e.to_string()))?;
-            Ok(())
-        }
     }
 }
 
@@ -221,7 +210,7 @@ fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
     ];
     let l = Experiment::load(&path, &overrides).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
-    learner.run(|_| {}).unwrap();
+    learner.run(&mut ()).unwrap();
     // One adaptation after each of rollouts 0..58; none after the final evaluation.
     let lambda = learner.explorer().covariance().lambda()[0];
     assert!(
@@ -260,7 +249,7 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
             .num_threads(threads)
             .build()
             .unwrap();
-        let record = pool.install(|| learner.run(|_| {})).unwrap();
+        let record = pool.install(|| learner.run(&mut ())).unwrap();
         (
             record.returns,
             learner.state().updates,
@@ -275,7 +264,7 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
     // Batches of one are the plain loop.
     let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
     let mut plain = l.experiment.build(&l.context).unwrap();
-    assert_eq!(plain.run(|_| {}).unwrap().returns.len(), 40);
+    assert_eq!(plain.run(&mut ()).unwrap().returns.len(), 40);
     assert_eq!(plain.state().updates, 39);
     assert_ne!(plain.record().returns, one.0);
 }

@@ -6,6 +6,7 @@
 //! its inverse by nalgebra's LU), and tolerances are multiples of the
 //! standard error that the sample count gives.
 
+use psearch::{BuildContext, LoopSettings};
 use std::path::Path;
 
 use psearch::explorers::{
@@ -15,7 +16,7 @@ use psearch::explorers::{
 use psearch::nalgebra::{DMatrix, DVector};
 use psearch::policies::{Ijspeert, IjspeertConfig};
 use psearch::{
-    AdaptContext, BuildContext, Covariance, Experiment, Explorer, ExplorerConfig, Outcome,
+    AdaptContext, BuildOptions, Covariance, Experiment, Explorer, ExplorerConfig, Outcome,
     PolicyRepresentation, Rewards, Rollout, rollout_rng,
 };
 
@@ -42,7 +43,7 @@ fn ijspeert(dims: usize, k: usize) -> Ijspeert {
         goal: Some(vec![1.0; dims]),
         ..Default::default()
     };
-    Ijspeert::new(&cfg, &BuildContext::default()).unwrap()
+    Ijspeert::new(&cfg, &BuildOptions::default()).unwrap()
 }
 
 fn draws(explorer: &dyn Explorer, seed: u64, n: usize) -> Vec<DVector<f64>> {
@@ -93,14 +94,14 @@ fn correlated_noise_has_far_less_squared_acceleration() {
         beta_0: beta,
         schedule: Schedule::Constant,
     }
-    .build(&policy, &BuildContext::default())
+    .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
     let diag = DiagonalConstant {
         variance,
         variances: None,
     }
-    .build(&policy, &BuildContext::default())
+    .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let tr_c = corr.covariance().dense().trace();
     let tr_d = diag.covariance().dense().trace();
@@ -193,14 +194,14 @@ fn correlated_noise_makes_smoother_primitive_trajectories() {
         beta_0: beta,
         schedule: Schedule::Constant,
     }
-    .build(&policy, &BuildContext::default())
+    .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
     let diag = DiagonalConstant {
         variance,
         variances: None,
     }
-    .build(&policy, &BuildContext::default())
+    .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
 
     let (a0, l) = acceleration_response(&policy);
@@ -293,11 +294,14 @@ fn shipped() -> Vec<Shipped> {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .map(|path| {
             let loaded = Experiment::load(path, &[]).unwrap();
-            let policy = loaded.experiment.policy.build(&loaded.context).unwrap();
+            let policy = loaded.experiment.build_policy(&loaded.context).unwrap();
             let explorer = loaded
                 .experiment
                 .explorer
-                .build(policy.as_ref(), &loaded.context)
+                .build(
+                    &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT)
+                        .with_policy(policy.as_ref()),
+                )
                 .unwrap();
             (
                 path.file_stem().unwrap().to_string_lossy().into_owned(),
@@ -429,7 +433,7 @@ fn sampled_eps_have_the_configured_covariance() {
     }
     // Two-dimensional policies, per-parameter variances, a schedule part-way,
     // and the adaptive explorers after their Lambda has moved.
-    let ctx = BuildContext::default();
+    let ctx = BuildOptions::default();
     let p2 = ijspeert(2, 6);
     let per_param: Vec<f64> = (0..12).map(|i| 10.0 + 300.0 * i as f64).collect();
     cases.push((
@@ -438,7 +442,7 @@ fn sampled_eps_have_the_configured_covariance() {
             variance: 1.0,
             variances: Some(per_param.clone()),
         }
-        .build(&p2, &ctx)
+        .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
         .unwrap(),
     ));
     let mut tanh = Correlated {
@@ -448,7 +452,7 @@ fn sampled_eps_have_the_configured_covariance() {
             width: 30.0,
         },
     }
-    .build(&p2, &ctx)
+    .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
     .unwrap();
     tanh.adapt(&AdaptContext {
         theta: &DVector::zeros(12),
@@ -463,7 +467,7 @@ fn sampled_eps_have_the_configured_covariance() {
         noise: Default::default(),
         step_size: None,
     }
-    .build(&p2, &ctx)
+    .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
     .unwrap();
     cases.push(("eigen-lambda adapted, 2 x 6".into(), adapted(eig, 3)));
     let da = DiagonalAdaptive {
@@ -471,7 +475,7 @@ fn sampled_eps_have_the_configured_covariance() {
         variances: Some(per_param),
         clamp: [0.1, 10.0],
     }
-    .build(&p2, &ctx)
+    .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
     .unwrap();
     cases.push(("diagonal-adaptive adapted, 2 x 6".into(), adapted(da, 3)));
     let eig = EigenLambda {
@@ -480,7 +484,7 @@ fn sampled_eps_have_the_configured_covariance() {
         noise: Default::default(),
         step_size: None,
     }
-    .build(&ijspeert(1, 10), &ctx)
+    .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&ijspeert(1, 10)))
     .unwrap();
     cases.push(("eigen-lambda adapted, 1 x 10".into(), adapted(eig, 4)));
 
@@ -499,7 +503,7 @@ fn sampled_eps_have_the_configured_covariance() {
         noise: Default::default(),
         step_size: None,
     }
-    .build(&ijspeert(1, 10), &ctx)
+    .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&ijspeert(1, 10)))
     .unwrap()
     .covariance()
     .lambda()
@@ -595,7 +599,7 @@ fn runs_are_reproducible_from_the_seed() {
         let loaded =
             Experiment::load(&path, &["rollouts=40".into(), format!("seed={seed}")]).unwrap();
         let mut learner = loaded.experiment.build(&loaded.context).unwrap();
-        let record = learner.run(|_| {}).unwrap();
+        let record = learner.run(&mut ()).unwrap();
         let returns: Vec<u64> = record.returns.iter().map(|r| r.to_bits()).collect();
         (
             returns,

@@ -1,15 +1,13 @@
 //! Rollouts executed outside psearch (ask/tell) and replays with new
 //! rewards (rescore).
 
+use psearch::BuildContext;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use psearch::run::{RunOptions, run};
-use psearch::{
-    BuildContext, Experiment, Outcome, PolicyRepresentation, Result, Rewards, Task, TaskConfig,
-    Trajectory,
-};
+use psearch::run::{RunOptions, run_experiment};
+use psearch::{BuildOptions, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 fn psearch(args: &[&str]) -> Output {
@@ -183,7 +181,7 @@ struct Measured {
 
 #[typetag::serde(name = "test-measured")]
 impl TaskConfig for Measured {
-    fn build(&self, _p: &dyn PolicyRepresentation, _c: &BuildContext) -> Result<Box<dyn Task>> {
+    fn build(&self, _: &BuildContext<'_>) -> Result<Box<dyn Task>> {
         Ok(Box::new(self.clone()))
     }
 }
@@ -225,15 +223,16 @@ type = "test-measured"
 alpha = 1.0
 "#;
     let dir = tmp("rescore-run");
-    let l = Experiment::parse(config, &[], BuildContext::default()).unwrap();
+    let l = Experiment::parse(config, &[], BuildOptions::default()).unwrap();
     let learner = l.experiment.build(&l.context).unwrap();
-    run(
+    run_experiment(
         &l,
         learner,
         &RunOptions {
             out: dir.clone(),
             force: false,
             progress: false,
+            sync: None,
         },
     )
     .unwrap();

@@ -15,6 +15,7 @@
 //!
 //! never from the library's own intermediate results.
 
+use psearch::BuildContext;
 use std::sync::Arc;
 
 use proptest::prelude::*;
@@ -25,7 +26,7 @@ use psearch::nalgebra::{DMatrix, DVector};
 use psearch::policies::{Ijspeert, IjspeertConfig};
 use psearch::updaters::{Power, WeightForm};
 use psearch::{
-    AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, Outcome,
+    AdaptContext, BuildOptions, Covariance, Explorer, ExplorerConfig, Outcome,
     PolicyRepresentation, Rewards, Rollout, UpdateContext, Updater,
 };
 
@@ -547,7 +548,7 @@ fn closed_form_and_lower_bound_on_the_benchmark_basis() {
         noise: Default::default(),
         step_size: None,
     }
-    .build(&policy, &BuildContext::default())
+    .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let cov = explorer.covariance().clone();
     let psi = cov.psi(0).unwrap().clone();
@@ -609,7 +610,7 @@ fn ijspeert(dims: usize, k: usize) -> Ijspeert {
         goal: Some(vec![1.0; dims]),
         ..Default::default()
     };
-    Ijspeert::new(&cfg, &BuildContext::default()).unwrap()
+    Ijspeert::new(&cfg, &BuildOptions::default()).unwrap()
 }
 
 /// Eq. (6)/(8) by hand: sum_j w_j (Psi^T eps_j)^2 / sum_j w_j, w_j = sum_t Q_jt,
@@ -796,10 +797,10 @@ proptest! {
         let policy = ijspeert(dims, k);
         let clamp = [clamp.0, clamp.1];
         let mut explorer: Box<dyn Explorer> = if eigen {
-            EigenLambda { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&policy, &BuildContext::default()).unwrap()
+            EigenLambda { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         } else {
             let variances = per_parameter.map(|v| v[..dims * k].to_vec());
-            DiagonalAdaptive { variance, variances, clamp }.build(&policy, &BuildContext::default()).unwrap()
+            DiagonalAdaptive { variance, variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         };
         let initial = explorer.covariance().clone();
         check_eigen_form(&initial)?;
@@ -924,7 +925,9 @@ fn correlated_explorer_is_beta_k_r_inverse() {
             // Through the registry, as a config file would build it.
             let json = psearch::serde_json::to_string(&cfg).unwrap();
             let cfg: Box<dyn ExplorerConfig> = psearch::serde_json::from_str(&json).unwrap();
-            let mut explorer = cfg.build(&policy, &BuildContext::default()).unwrap();
+            let mut explorer = cfg
+                .build(&BuildContext::standalone().with_policy(&policy))
+                .unwrap();
             let want0 = &r_inv * beta_0;
             let dense = explorer.covariance().dense();
             assert!(

@@ -9,6 +9,7 @@
 //!
 //! checked here against bounds derived by hand, not against the library.
 
+use psearch::BuildContext;
 use std::sync::Arc;
 
 use proptest::prelude::*;
@@ -16,7 +17,7 @@ use psearch::explorers::{Noise, lower_bound_eigenvalues_with};
 use psearch::nalgebra::{DMatrix, DVector};
 use psearch::updaters::{Power, WeightForm};
 use psearch::{
-    BuildContext, Covariance, Experiment, Outcome, Rewards, Rollout, UpdateContext, Updater,
+    BuildOptions, Covariance, Experiment, Outcome, Rewards, Rollout, UpdateContext, Updater,
 };
 
 /// The first 40 rollouts of the shipped Fig. 7 eigen-Lambda setup from
@@ -306,8 +307,7 @@ fn success_rule_scales_sigma_by_gain_to_the_fourth_or_one_over_gain() {
     let loaded = Experiment::load(&path, &[]).unwrap();
     let policy = loaded
         .experiment
-        .policy
-        .build(&BuildContext::default())
+        .build_policy(&BuildOptions::default())
         .unwrap();
     let cfg = EigenLambda {
         beta_0: 1.0,
@@ -316,7 +316,7 @@ fn success_rule_scales_sigma_by_gain_to_the_fourth_or_one_over_gain() {
         step_size: Some(StepSize::SuccessRule { gain: 1.5 }),
     };
     let mut explorer = cfg
-        .build(policy.as_ref(), &BuildContext::default())
+        .build(&BuildContext::standalone().with_policy(policy.as_ref()))
         .unwrap();
     let sigma0 = explorer.covariance().clone();
     let n = sigma0.n_params();

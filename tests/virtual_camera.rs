@@ -13,7 +13,7 @@ use psearch::{Experiment, PolicyRepresentation};
 fn the_camera_scores_the_executed_path_like_the_task() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
     let l = Experiment::load(&path, &[]).unwrap();
-    let policy: Box<dyn PolicyRepresentation> = l.experiment.policy.build(&l.context).unwrap();
+    let policy: Box<dyn PolicyRepresentation> = l.experiment.build_policy(&l.context).unwrap();
     let traj = policy.rollout(&policy.initial_theta()).unwrap();
     let direct = BallInCup::new(&BallInCupConfig::default())
         .unwrap()

@@ -5,7 +5,7 @@ use psearch_adapters::iiwa::IiwaTaskConfig;
 use psearch_adapters::iiwa::config::DEFAULT_NOMINAL_POSTURE_DEG;
 use psearch_adapters::iiwa::kinematics::{Chain, joints_from_deg};
 use psearch_core::nalgebra::Vector3;
-use psearch_core::{BuildContext, PolicyConfig};
+use psearch_core::{BuildOptions, PolicyConfig};
 
 fn main() {
     // Keep the policy crate's typetag registrations linked.
@@ -15,12 +15,15 @@ fn main() {
         .unwrap_or("experiments/iiwa/ball-in-cup-virtual.toml".into());
     let text = std::fs::read_to_string(&path).expect("config");
     let table: toml::Table = toml::from_str(&text).expect("toml");
-    let ctx = BuildContext {
+    let ctx = BuildOptions {
         base_dir: std::path::Path::new(&path).parent().unwrap().into(),
         ..Default::default()
     };
     let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().expect("policy");
-    let policy = policy.build(&ctx).expect("policy builds");
+    let settings = psearch_core::LoopSettings::DEFAULT;
+    let policy = policy
+        .build(&psearch_core::BuildContext::new(&ctx, &settings))
+        .expect("policy builds");
     let mut task: IiwaTaskConfig = {
         let mut t = table["task"].as_table().unwrap().clone();
         t.remove("type");

@@ -8,10 +8,9 @@
 //! goes to ~100 m after t_c).
 //!
 //! `cargo run -p psearch-adapters --example power_tc_repro -- 199`
+use psearch_core::BuildContext;
 use psearch_core::config::Experiment;
-use psearch_core::{
-    BuildContext, Outcome, PolicyRepresentation, Rewards, Task, TaskConfig, Trajectory,
-};
+use psearch_core::{BuildOptions, Outcome, Rewards, Task, TaskConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -31,11 +30,7 @@ impl Task for AtTcTask {
 }
 #[typetag::serde(name = "at-tc-repro")]
 impl TaskConfig for AtTc {
-    fn build(
-        &self,
-        _p: &dyn PolicyRepresentation,
-        _c: &BuildContext,
-    ) -> psearch_core::Result<Box<dyn Task>> {
+    fn build(&self, _ctx: &BuildContext<'_>) -> psearch_core::Result<Box<dyn Task>> {
         Ok(Box::new(AtTcTask { idx: self.idx }))
     }
 }
@@ -55,20 +50,20 @@ fn main() {
     let loaded = Experiment::parse(
         &text,
         &["rollouts=8".into()],
-        BuildContext {
+        BuildOptions {
             base_dir: "experiments/iiwa".into(),
             ..Default::default()
         },
     )
     .unwrap();
     let mut l = loaded.experiment.build(&loaded.context).unwrap();
-    l.run(|r| {
+    l.run(&mut psearch_core::on_rollout(|r| {
         println!(
             "rollout {} |theta| = {:.4e} log return {:.3}",
             r.index,
             r.theta.norm(),
             r.log_return()
         )
-    })
+    }))
     .unwrap();
 }

@@ -4,13 +4,14 @@
 
 mod common;
 
+use psearch_core::{BuildContext, LoopSettings};
 use std::path::{Path, PathBuf};
 
 use psearch_adapters::iiwa::{
     IiwaTask, IiwaTaskConfig, ScriptedOperator, SimOptions, TargetCamera, sim,
 };
 use psearch_core::config::Experiment;
-use psearch_core::{BuildContext, PolicyConfig, PolicyRepresentation, TaskConfig, Trajectory};
+use psearch_core::{BuildOptions, PolicyConfig, PolicyRepresentation, TaskConfig, Trajectory};
 
 /// Keeps the component crates' typetag registrations linked into this test.
 fn link() {
@@ -51,7 +52,7 @@ fn the_shipped_experiments_load_and_build() {
     for f in &files {
         let loaded = Experiment::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         let virtual_robot = f.to_string_lossy().contains("virtual");
-        let ctx = BuildContext {
+        let ctx = BuildOptions {
             assume_yes: virtual_robot,
             ..loaded.context.clone()
         };
@@ -72,7 +73,7 @@ fn the_shipped_experiments_load_and_build() {
             assert_eq!(loaded.experiment.rollouts, 30);
         } else {
             // --yes is refused for the real robot, naming the key.
-            let ctx = BuildContext {
+            let ctx = BuildOptions {
                 assume_yes: true,
                 ..loaded.context.clone()
             };
@@ -92,12 +93,14 @@ fn the_shipped_initial_policies_pass_the_safety_gate() {
     link();
     for f in shipped() {
         let table: toml::Table = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
-        let ctx = BuildContext {
+        let ctx = BuildOptions {
             base_dir: experiments(),
             ..Default::default()
         };
         let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
-        let policy = policy.build(&ctx).unwrap();
+        let policy = policy
+            .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT))
+            .unwrap();
         assert_eq!((policy.dims(), policy.steps()), (2, 350));
         let mut cfg = task_table(&f);
         cfg.address = "127.0.0.1:1".into();
@@ -160,11 +163,11 @@ fn build_err(text: &str, assume_yes: bool) -> String {
         Ok(c) => c,
         Err(e) => return e.to_string(),
     };
-    let ctx = BuildContext {
+    let ctx = BuildOptions {
         assume_yes,
         ..Default::default()
     };
-    match cfg.build(&Stub(2), &ctx) {
+    match cfg.build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&Stub(2))) {
         Ok(_) => String::new(),
         Err(e) => e.to_string(),
     }
@@ -250,11 +253,14 @@ fn bad_values_fail_with_errors_that_name_the_key() {
         .unwrap();
     let e = cfg
         .build(
-            &Stub(3),
-            &BuildContext {
-                assume_yes: true,
-                ..Default::default()
-            },
+            &BuildContext::new(
+                &BuildOptions {
+                    assume_yes: true,
+                    ..Default::default()
+                },
+                &LoopSettings::DEFAULT,
+            )
+            .with_policy(&Stub(3)),
         )
         .err()
         .unwrap()
@@ -282,14 +288,16 @@ fn the_virtual_experiment_runs_through_the_episodic_loop() {
     ];
     let loaded =
         Experiment::load(&experiments().join("ball-in-cup-virtual.toml"), &overrides).unwrap();
-    let ctx = BuildContext {
+    let ctx = BuildOptions {
         assume_yes: true,
         ..loaded.context.clone()
     };
     let mut learner = loaded.experiment.build(&ctx).unwrap();
     let mut seen = Vec::new();
     learner
-        .run(|r| seen.push((r.index, r.measurement.clone(), r.log_return())))
+        .run(&mut psearch_core::on_rollout(|r| {
+            seen.push((r.index, r.measurement.clone(), r.log_return()))
+        }))
         .unwrap();
     assert_eq!(seen.len(), 4);
     for (i, m, log_return) in &seen {

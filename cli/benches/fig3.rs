@@ -3,6 +3,7 @@
 //!
 //! cargo bench --bench fig3
 
+use psearch::{BuildContext, LoopSettings};
 use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -23,8 +24,14 @@ fn benches(c: &mut Criterion) {
     let loaded = config("correlated-updating.toml");
     let exp = &loaded.experiment;
 
-    let policy = exp.policy.build(&loaded.context).unwrap();
-    let mut task = exp.task.build(policy.as_ref(), &loaded.context).unwrap();
+    let policy = exp.build_policy(&loaded.context).unwrap();
+    let mut task = exp
+        .task
+        .build(
+            &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT)
+                .with_policy(policy.as_ref()),
+        )
+        .unwrap();
     let mut traj = policy.new_trajectory();
     let theta = DVector::from_fn(10, |i, _| 50.0 * (i as f64).sin());
     c.bench_function("fig3/one rollout (primitive + reward)", |b| {
@@ -56,8 +63,13 @@ fn benches(c: &mut Criterion) {
     });
 
     let outcome = {
-        let p = exp.policy.build(&loaded.context).unwrap();
-        let mut t = exp.task.build(p.as_ref(), &loaded.context).unwrap();
+        let p = exp.build_policy(&loaded.context).unwrap();
+        let mut t = exp
+            .task
+            .build(
+                &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT).with_policy(p.as_ref()),
+            )
+            .unwrap();
         t.execute(&p.rollout(&theta).unwrap(), 1).unwrap()
     };
     c.bench_function(
@@ -93,7 +105,7 @@ fn benches(c: &mut Criterion) {
         group.bench_function(name.trim_end_matches(".toml"), |b| {
             b.iter(|| {
                 let mut l = loaded.experiment.build(&loaded.context).unwrap();
-                l.run(|_| {}).unwrap()
+                l.run(&mut ()).unwrap()
             })
         });
     }

@@ -14,12 +14,13 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use psearch_core::config::LoadedExperiment;
-use psearch_core::{BuildContext, Error, Learner, Outcome, Proposal, Result, Rewards};
+use psearch_core::{BuildOptions, Error, Learner, Outcome, Proposal, Result, Rewards};
 use serde::{Deserialize, Serialize};
 
-use crate::journal::{self, FILE, Journal};
-use crate::output::write_atomic;
-use crate::run::{Reopened, Summary, create_run, finish, holds_results, reopen, rewrite_curve};
+use psearch_core::files::{RunSummary, create_dir, write_atomic};
+use psearch_core::journal::{self, FILE, Journal, SyncPolicy};
+
+use crate::run::{Reopened, create_run, holds_results, reopen, write_folder};
 
 /// DIR/next.json: what to execute next.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -55,7 +56,7 @@ pub struct TellResult {
 
 pub enum Asked {
     Next(NextRollout),
-    Finished(Summary),
+    Finished(RunSummary),
 }
 
 fn next_rollout(learner: &mut Learner, p: &Proposal) -> Result<NextRollout> {
@@ -96,7 +97,7 @@ fn write_next(dir: &Path, next: &NextRollout) -> Result<()> {
         csv.push('\n');
     }
     write_atomic(&dir.join("next.csv"), csv)?;
-    let json = serde_json::to_string_pretty(next).map_err(|e| Error::Config(e.to_string()))?;
+    let json = serde_json::to_string_pretty(next)?;
     write_atomic(&dir.join("next.json"), json + "\n")
 }
 
@@ -106,29 +107,29 @@ pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
     let has_run = dir.join(FILE).exists();
     match (has_run, config) {
         (false, None) => {
-            return Err(Error::Config(format!(
+            return Err(Error::Protocol(format!(
                 "{} holds no run; start one with `psearch ask {0} --config CONFIG`",
                 dir.display()
             )));
         }
         (true, Some(_)) => {
-            return Err(Error::Config(format!(
+            return Err(Error::Protocol(format!(
                 "{} already holds a run; ask again without --config",
                 dir.display()
             )));
         }
         (false, Some(loaded)) => {
             loaded.experiment.build(&loaded.context)?;
-            create_run(loaded, dir, false)?;
+            create_run(loaded, dir, false, SyncPolicy::EveryRecord)?;
         }
         (true, None) => {}
     }
     let Reopened {
         name, mut learner, ..
-    } = reopen(dir, BuildContext::default())?;
+    } = reopen(dir, BuildOptions::default())?;
     if learner.is_done() {
         let _ = std::fs::remove_file(dir.join("next.json"));
-        return finish(&name, &learner, dir, 0.0, None).map(Asked::Finished);
+        return write_folder(dir, &name, &learner).map(Asked::Finished);
     }
     let p = learner.propose()?;
     let next = next_rollout(&mut learner, &p)?;
@@ -141,9 +142,9 @@ pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
 pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
     let Reopened {
         name, mut learner, ..
-    } = reopen(dir, BuildContext::default())?;
+    } = reopen(dir, BuildOptions::default())?;
     if learner.is_done() {
-        return Err(Error::Config(format!(
+        return Err(Error::Protocol(format!(
             "the run in {} has ended; there is nothing to tell",
             dir.display()
         )));
@@ -151,13 +152,13 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
     let proposal = learner.propose()?;
     let k = proposal.index;
     if result.index < k {
-        return Err(Error::Config(format!(
+        return Err(Error::Protocol(format!(
             "rollout {} was already told; the next is {k}",
             result.index
         )));
     }
     if result.index > k {
-        return Err(Error::Config(format!(
+        return Err(Error::Protocol(format!(
             "rollout {} has not been asked; the next is {k}",
             result.index
         )));
@@ -181,19 +182,16 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
             o
         }
         _ => {
-            return Err(Error::Config(
+            return Err(Error::Protocol(
                 "a result gives exactly one of `rewards`, `log_rewards`, or (alone) `measurement`"
                     .into(),
             ));
         }
     };
-    let updates = learner.state().updates;
-    learner.tell(proposal, outcome)?;
-    let mut journal = Journal::open(&dir.join(FILE))?;
-    let r = learner.rollouts().last().expect("just told");
-    journal.append_step(r, &learner, learner.state().updates > updates)?;
-    rewrite_curve(dir, &learner)?;
-    let summary = finish(&name, &learner, dir, 0.0, None)?;
+    let mut journal = Journal::open(&dir.join(FILE), SyncPolicy::EveryRecord)?;
+    learner.tell(proposal, outcome, &mut journal)?;
+    journal.sync()?;
+    let summary = write_folder(dir, &name, &learner)?;
     if learner.is_done() {
         let _ = std::fs::remove_file(dir.join("next.json"));
         let _ = std::fs::remove_file(dir.join("next.csv"));
@@ -207,10 +205,10 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
 
 /// `psearch rescore DIR --task FILE --out NEW`: FILE holds a `[task]` table
 /// (a whole experiment config is fine: only its task is used).
-pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
+pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<RunSummary> {
     // The replay is a result, not a run to continue: no journal.
     if holds_results(out) {
-        return Err(Error::Config(format!(
+        return Err(Error::Protocol(format!(
             "{} already holds results; choose another --out",
             out.display()
         )));
@@ -220,7 +218,7 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
         loaded,
         records,
         ..
-    } = reopen(dir, BuildContext::default())?;
+    } = reopen(dir, BuildOptions::default())?;
     let text = std::fs::read_to_string(task_file).map_err(|e| Error::io(task_file, e))?;
     let new: toml::Table = toml::from_str(&text)
         .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
@@ -230,8 +228,8 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
         .ok_or_else(|| Error::Config(format!("{}: no [task] table", task_file.display())))?;
     let mut table = loaded.table.clone();
     table.insert("task".into(), task);
-    let text = toml::to_string(&table).map_err(|e| Error::Config(e.to_string()))?;
-    let context = BuildContext {
+    let text = toml::to_string(&table)?;
+    let context = BuildOptions {
         base_dir: task_file
             .parent()
             .map(Path::to_path_buf)
@@ -251,8 +249,7 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<Summary> {
         })
     };
     journal::replay(&mut learner, &records, Some(&mut score))?;
-    crate::output::create_dir(out)?;
-    write_atomic(&out.join("config.toml"), rescored.resolved_toml())?;
-    rewrite_curve(out, &learner)?;
-    finish(&rescored.name(), &learner, out, 0.0, None)
+    create_dir(out)?;
+    write_atomic(&out.join("config.toml"), rescored.resolved_toml()?)?;
+    write_folder(out, &rescored.name(), &learner)
 }

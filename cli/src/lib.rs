@@ -13,9 +13,8 @@ pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
 
+pub mod cli;
 pub mod external;
-pub mod journal;
-pub mod output;
 pub mod plot;
 pub mod render;
 pub mod run;

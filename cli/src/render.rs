@@ -21,7 +21,7 @@ use psearch_tasks::ball_in_cup::{
     BallInCup, BallInCupConfig, EventKind, Measurement, Params, Recording, ScoredBy,
 };
 
-use crate::output::write_atomic;
+use psearch_core::files::write_atomic;
 
 /// Instants (besides t_c) at which the cup, string and ball are drawn.
 const SNAPSHOTS: usize = 7;
@@ -63,11 +63,7 @@ pub fn render_experiment(
     csv: &Path,
 ) -> Result<Measurement> {
     let cfg = ball_in_cup_config(loaded)?;
-    let policy = loaded
-        .experiment
-        .policy
-        .build(&loaded.context)
-        .map_err(|e| e.within("policy"))?;
+    let policy = loaded.experiment.build_policy(&loaded.context)?;
     if policy.dims() != 2 {
         return Err(Error::Dimension {
             what: "ball-in-cup policy dimensions (x, z)".into(),

@@ -18,10 +18,10 @@ use psearch_core::{Error, Experiment, Result, RunRecord};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::output::{create_dir, num, write_atomic};
 use crate::plot::{Series, learning_curves};
-use crate::run::{execute, progress_bar};
+use crate::run::progress_bar;
 use crate::stats::{Spread, curve_spread, first_reaching, quantile, spread};
+use psearch_core::files::{create_dir, num, write_atomic};
 
 pub struct SweepOptions {
     pub seeds: u64,
@@ -240,7 +240,7 @@ pub fn load_grid(
                     .collect();
                 l.experiment.name = Some(format!("{config}@{}", tags.join(",")));
             }
-            l.experiment.build(&l.context).map_err(|e| {
+            l.experiment.validate(&l.context).map_err(|e| {
                 let at = if grid.is_empty() {
                     String::new()
                 } else {
@@ -284,7 +284,7 @@ pub fn run_all(
             let l = &loaded[c];
             let result = l.experiment.build(&l.context).and_then(|mut learner| {
                 learner.reseed(seed)?;
-                execute(&mut learner, |_| Ok(()))
+                learner.run(&mut ())
             });
             bar.inc(1);
             (c, seed, result)

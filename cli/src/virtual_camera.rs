@@ -58,11 +58,7 @@ pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
             ));
         }
     };
-    let policy = loaded
-        .experiment
-        .policy
-        .build(&loaded.context)
-        .map_err(|e| e.within("policy"))?;
+    let policy = loaded.experiment.build_policy(&loaded.context)?;
     let camera = BallInCupCamera::new(&BallInCupConfig::default(), task.origin_m, policy.dt())?;
     let mut options = SimOptions::for_task(&task);
     options.camera = Some(Box::new(camera));

@@ -20,11 +20,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::traits::{Explorer, PolicyRepresentation, Task, Updater};
-use crate::{Error, Result};
+use crate::{Error, LoopSettings, Result};
 
-/// What components may need from outside their config when they are built.
+/// What the caller of a build decides, outside any config: where relative
+/// paths resolve and how a robot may move.
 #[derive(Debug, Clone, Default)]
-pub struct BuildContext {
+pub struct BuildOptions {
     /// Where the config's relative paths (a demonstration file) resolve.
     pub base_dir: PathBuf,
     /// The operator has said yes in advance (`--yes`: virtual robot and tests only).
@@ -33,7 +34,8 @@ pub struct BuildContext {
     pub dry_run: bool,
 }
 
-impl BuildContext {
+impl BuildOptions {
+    /// `path` resolved against [`BuildOptions::base_dir`] (absolute paths unchanged).
     pub fn resolve(&self, path: &Path) -> PathBuf {
         if path.is_absolute() {
             path.to_path_buf()
@@ -43,36 +45,128 @@ impl BuildContext {
     }
 }
 
+/// What every component's `build()` sees: the caller's options, the loop's
+/// settings and, for explorers, updaters and tasks, the policy (built first).
+#[derive(Clone, Copy)]
+pub struct BuildContext<'a> {
+    /// The caller's options (base folder, `--yes`, `--dry-run`).
+    pub options: &'a BuildOptions,
+    /// The loop's settings (budget, reuse counts, rollouts per update).
+    pub settings: &'a LoopSettings,
+    policy: Option<&'a dyn PolicyRepresentation>,
+}
+
+static STANDALONE_OPTIONS: BuildOptions = BuildOptions {
+    base_dir: PathBuf::new(),
+    assume_yes: false,
+    dry_run: false,
+};
+static STANDALONE_SETTINGS: LoopSettings = LoopSettings::DEFAULT;
+
+impl<'a> BuildContext<'a> {
+    /// The context of a policy's build (no policy yet).
+    pub fn new(options: &'a BuildOptions, settings: &'a LoopSettings) -> Self {
+        BuildContext {
+            options,
+            settings,
+            policy: None,
+        }
+    }
+
+    /// Default options and [`LoopSettings::DEFAULT`]: for building one
+    /// component on its own (tests, benchmarks, scripts).
+    pub fn standalone() -> BuildContext<'static> {
+        BuildContext::new(&STANDALONE_OPTIONS, &STANDALONE_SETTINGS)
+    }
+
+    /// The same context, with the policy the other components are built for.
+    pub fn with_policy(self, policy: &'a dyn PolicyRepresentation) -> Self {
+        BuildContext {
+            policy: Some(policy),
+            ..self
+        }
+    }
+
+    /// The policy; an error inside a policy's own build.
+    pub fn policy(&self) -> Result<&'a dyn PolicyRepresentation> {
+        self.policy.ok_or_else(|| {
+            Error::Config("the policy is built first: a policy's build() has no policy".into())
+        })
+    }
+
+    /// `path` resolved against the config's folder.
+    pub fn resolve(&self, path: &Path) -> PathBuf {
+        self.options.resolve(path)
+    }
+}
+
+/// `[policy]`: a typetag-tagged config that builds a [`PolicyRepresentation`].
+///
+/// `ctx.policy()` is not available here (the policy is what is being built).
 #[typetag::serde(tag = "type")]
 pub trait PolicyConfig: Debug + Send + Sync {
-    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn PolicyRepresentation>>;
+    /// Validates every value and builds the policy; errors name the key
+    /// inside the table (the loader prefixes `policy.`).
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn PolicyRepresentation>>;
+
+    /// Checks every value without side effects (`psearch check`). The
+    /// default builds and drops the component; override it when building
+    /// has an effect (opening a connection, moving a robot).
+    fn validate(&self, ctx: &BuildContext<'_>) -> Result<()> {
+        self.build(ctx).map(drop)
+    }
 }
 
+/// `[explorer]`: builds an [`Explorer`] for `ctx.policy()`.
 #[typetag::serde(tag = "type")]
 pub trait ExplorerConfig: Debug + Send + Sync {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>>;
+    /// Validates every value and builds the explorer; its covariance must
+    /// have `ctx.policy()?.n_params()` dimensions.
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>>;
+
+    /// Checks every value without side effects (`psearch check`). The
+    /// default builds and drops the component; override it when building
+    /// has an effect (opening a connection, moving a robot).
+    fn validate(&self, ctx: &BuildContext<'_>) -> Result<()> {
+        self.build(ctx).map(drop)
+    }
 }
 
+/// `[updater]`: builds an [`Updater`].
 #[typetag::serde(tag = "type")]
 pub trait UpdaterConfig: Debug + Send + Sync {
-    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Updater>>;
+    /// Validates every value (against `ctx.settings` too, e.g. a count that
+    /// may not exceed `reuse_policy`) and builds the updater.
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>>;
+
+    /// Checks every value without side effects (`psearch check`). The
+    /// default builds and drops the component; override it when building
+    /// has an effect (opening a connection, moving a robot).
+    fn validate(&self, ctx: &BuildContext<'_>) -> Result<()> {
+        self.build(ctx).map(drop)
+    }
 }
 
+/// `[task]`: builds a [`Task`] for `ctx.policy()`.
 #[typetag::serde(tag = "type")]
 pub trait TaskConfig: Debug + Send + Sync {
-    fn build(&self, policy: &dyn PolicyRepresentation, ctx: &BuildContext)
-    -> Result<Box<dyn Task>>;
+    /// Validates every value and builds the task (a robot task connects
+    /// here, or on its first rollout).
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Task>>;
+
+    /// Checks every value without side effects (`psearch check`). The
+    /// default builds and drops the component; override it when building
+    /// has an effect (opening a connection, moving a robot).
+    fn validate(&self, ctx: &BuildContext<'_>) -> Result<()> {
+        self.build(ctx).map(drop)
+    }
 }
 
 fn default_reuse_policy() -> usize {
-    10
+    LoopSettings::DEFAULT.reuse_policy
 }
 fn default_reuse_exploration() -> usize {
-    20
+    LoopSettings::DEFAULT.reuse_exploration
 }
 fn one() -> usize {
     1
@@ -134,7 +228,7 @@ pub struct Experiment {
 pub struct LoadedExperiment {
     pub experiment: Experiment,
     pub table: toml::Table,
-    pub context: BuildContext,
+    pub context: BuildOptions,
     pub source: PathBuf,
 }
 
@@ -150,8 +244,8 @@ impl LoadedExperiment {
     }
 
     /// The resolved config as TOML text.
-    pub fn resolved_toml(&self) -> String {
-        toml::to_string_pretty(&self.table).unwrap_or_default()
+    pub fn resolved_toml(&self) -> Result<String> {
+        Ok(toml::to_string_pretty(&self.table)?)
     }
 }
 
@@ -166,7 +260,7 @@ impl Experiment {
         let mut loaded = Self::parse(
             &text,
             overrides,
-            BuildContext {
+            BuildOptions {
                 base_dir,
                 ..Default::default()
             },
@@ -181,7 +275,7 @@ impl Experiment {
     pub fn parse(
         text: &str,
         overrides: &[String],
-        context: BuildContext,
+        context: BuildOptions,
     ) -> Result<LoadedExperiment> {
         let mut table: toml::Table =
             toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
@@ -219,18 +313,45 @@ impl Experiment {
     }
 
     /// Builds the live components (validating every value) and the loop.
-    pub fn build(&self, ctx: &BuildContext) -> Result<crate::Learner> {
-        let policy = self.policy.build(ctx).map_err(|e| e.within("policy"))?;
+    pub fn build(&self, options: &BuildOptions) -> Result<crate::Learner> {
+        let settings = self.settings()?;
+        let ctx = BuildContext::new(options, &settings);
+        let policy = self.policy.build(&ctx).map_err(|e| e.within("policy"))?;
+        let ctx = ctx.with_policy(policy.as_ref());
         let explorer = self
             .explorer
-            .build(policy.as_ref(), ctx)
+            .build(&ctx)
             .map_err(|e| e.within("explorer"))?;
-        let updater = self.updater.build(ctx).map_err(|e| e.within("updater"))?;
-        let task = self
-            .task
-            .build(policy.as_ref(), ctx)
-            .map_err(|e| e.within("task"))?;
-        crate::Learner::new(self.settings()?, policy, explorer, updater, task)
+        let updater = self.updater.build(&ctx).map_err(|e| e.within("updater"))?;
+        let task = self.task.build(&ctx).map_err(|e| e.within("task"))?;
+        crate::Learner::new(settings, policy, explorer, updater, task)
+    }
+
+    /// Checks every value of every component ([`PolicyConfig::validate`]
+    /// and the others) and the loop settings, building nothing with an
+    /// effect: what `psearch check` runs.
+    pub fn validate(&self, options: &BuildOptions) -> Result<()> {
+        let settings = self.settings()?;
+        let ctx = BuildContext::new(options, &settings);
+        self.policy.validate(&ctx).map_err(|e| e.within("policy"))?;
+        // The others need the policy's sizes; building a policy has no effect.
+        let policy = self.policy.build(&ctx).map_err(|e| e.within("policy"))?;
+        let ctx = ctx.with_policy(policy.as_ref());
+        self.explorer
+            .validate(&ctx)
+            .map_err(|e| e.within("explorer"))?;
+        self.updater
+            .validate(&ctx)
+            .map_err(|e| e.within("updater"))?;
+        self.task.validate(&ctx).map_err(|e| e.within("task"))
+    }
+
+    /// Builds only the policy (for tools that draw or inspect a movement).
+    pub fn build_policy(&self, options: &BuildOptions) -> Result<Box<dyn PolicyRepresentation>> {
+        let settings = self.settings()?;
+        self.policy
+            .build(&BuildContext::new(options, &settings))
+            .map_err(|e| e.within("policy"))
     }
 
     /// The loop settings, validated.
@@ -250,13 +371,22 @@ impl Experiment {
     }
 }
 
+/// Appended to an unknown `type`: the usual cause when the type is a lab's own.
+pub const UNKNOWN_TYPE_HINT: &str = " (if this type is defined in a library crate of your own, \
+the binary must use that crate, e.g. call a function of it in main, or the linker drops its \
+registration; see the psearch::cli docs)";
+
 fn check_component(name: &str, value: toml::Value) -> Result<()> {
     let wrap = |e: toml::de::Error| {
         let msg = e.to_string();
-        Error::Config(format!(
+        let mut msg = format!(
             "[{name}]: {}",
             msg.split_whitespace().collect::<Vec<_>>().join(" ")
-        ))
+        );
+        if msg.contains("unknown variant") {
+            msg.push_str(UNKNOWN_TYPE_HINT);
+        }
+        Error::Config(msg)
     };
     match name {
         "policy" => value

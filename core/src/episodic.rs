@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Convergence;
 use crate::traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
-use crate::{Error, Kinematics, Outcome, Result, Rollout, Trajectory, rollout_rng};
+use crate::{Error, Kinematics, Observer, Outcome, Result, Rollout, Trajectory, rollout_rng};
 
 /// The loop's own settings (validated once, in [`LoopSettings::validated`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,6 +29,20 @@ pub struct LoopSettings {
 }
 
 impl LoopSettings {
+    /// The defaults of an experiment file with a budget of 100 rollouts.
+    pub const DEFAULT: LoopSettings = LoopSettings {
+        seed: 0,
+        rollouts: 100,
+        reuse_policy: 10,
+        reuse_exploration: 20,
+        rollouts_per_update: 1,
+        evaluate_initial: true,
+        evaluate_final: false,
+        stop_after_successes: None,
+        convergence: None,
+    };
+
+    /// Checks every setting (counts at least 1, tolerances positive).
     pub fn validated(self) -> Result<Self> {
         crate::error::check::at_least("rollouts", self.rollouts, 1)?;
         crate::error::check::at_least("reuse_policy", self.reuse_policy, 1)?;
@@ -65,8 +79,6 @@ pub struct LoopState {
     pub updates: usize,
     pub still_updates: usize,
     pub consecutive_successes: usize,
-    /// The explorer's state, filled in by [`Learner::snapshot`].
-    pub explorer: serde_json::Value,
     pub stopped: Option<StopReason>,
 }
 
@@ -175,7 +187,6 @@ impl Learner {
             updates: 0,
             still_updates: 0,
             consecutive_successes: 0,
-            explorer: serde_json::Value::Null,
             stopped: None,
         };
         Ok(Learner {
@@ -197,7 +208,7 @@ impl Learner {
     /// Changes the seed of a run that has not started.
     pub fn reseed(&mut self, seed: u64) -> Result<()> {
         if !self.state.rollouts.is_empty() {
-            return Err(Error::Config(
+            return Err(Error::Protocol(
                 "cannot change the seed of a run that has started".into(),
             ));
         }
@@ -208,13 +219,6 @@ impl Learner {
         &self.state
     }
 
-    /// The whole loop state, explorer included, for a checkpoint.
-    pub fn snapshot(&self) -> LoopState {
-        LoopState {
-            explorer: self.explorer.state(),
-            ..self.state.clone()
-        }
-    }
     pub fn theta(&self) -> &DVector<f64> {
         &self.state.theta
     }
@@ -245,23 +249,32 @@ impl Learner {
     /// Executes one rollout and, unless the run then ends, one update.
     /// On error the state is as before the call: nothing already done is lost.
     pub fn step(&mut self) -> Result<&Rollout> {
+        self.step_observed(&mut ())?;
+        Ok(self
+            .state
+            .rollouts
+            .last()
+            .expect("a rollout was just recorded"))
+    }
+
+    fn step_observed(&mut self, observer: &mut dyn Observer) -> Result<()> {
         let proposal = self.propose()?;
         self.policy
             .rollout_into(&proposal.theta, &mut self.trajectory)?;
         let outcome = self.task.execute(&self.trajectory, proposal.index)?;
-        self.commit(proposal, outcome)
+        self.commit(proposal, outcome, observer)
     }
 
     /// Executes the rest of the current batch of rollouts (one rollout when
     /// `rollouts_per_update` is 1), in parallel when the task can be cloned,
-    /// and records them in order. Returns how many were recorded; on error,
-    /// those before the failing one are kept.
-    pub fn step_batch(&mut self) -> Result<usize> {
+    /// and records them in order, telling `observer` of each. Returns how
+    /// many were recorded; on error, those before the failing one are kept.
+    pub fn step_batch(&mut self, observer: &mut dyn Observer) -> Result<usize> {
         let b = self.settings.rollouts_per_update;
         let first = self.state.rollouts.len();
         let end = ((first / b + 1) * b).min(self.settings.rollouts);
         if b == 1 || end - first == 1 {
-            return self.step().map(|_| 1);
+            return self.step_observed(observer).map(|_| 1);
         }
         let Some(task) = self.task.try_clone() else {
             // A robot: one rollout after the other.
@@ -269,7 +282,7 @@ impl Learner {
                 if self.is_done() {
                     return Ok(done);
                 }
-                self.step()?;
+                self.step_observed(observer)?;
             }
             return Ok(end - first);
         };
@@ -304,7 +317,7 @@ impl Learner {
             if self.is_done() {
                 break;
             }
-            self.commit(p, outcome?)?;
+            self.commit(p, outcome?, observer)?;
             done += 1;
         }
         Ok(done)
@@ -314,7 +327,7 @@ impl Learner {
     /// seed, so a replayed journal proposes exactly what the run executed.
     pub fn propose(&mut self) -> Result<Proposal> {
         if self.is_done() {
-            return Err(Error::Config("the run has already ended".into()));
+            return Err(Error::Protocol("the run has already ended".into()));
         }
         self.propose_at(self.state.rollouts.len())
     }
@@ -345,44 +358,61 @@ impl Learner {
         Ok(&self.trajectory)
     }
 
-    /// Records the outcome of an executed proposal and updates. Refuses a
-    /// proposal that is not the next one this state would make (a wrong,
-    /// repeated or out-of-order rollout).
-    pub fn tell(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
+    /// Records the outcome of an executed proposal and updates, telling
+    /// `observer`. Refuses a proposal that is not the next one this state
+    /// would make (a wrong, repeated or out-of-order rollout).
+    pub fn tell(
+        &mut self,
+        proposal: Proposal,
+        outcome: Outcome,
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
         let expected = self.propose()?;
         if proposal.index != expected.index {
-            return Err(Error::Config(format!(
+            return Err(Error::Protocol(format!(
                 "the next rollout is {}, not {}",
                 expected.index, proposal.index
             )));
         }
         if proposal != expected {
-            return Err(Error::Config(format!(
+            return Err(Error::Protocol(format!(
                 "rollout {}: its parameters are not the ones this run proposed (another config, seed or version?)",
                 proposal.index
             )));
         }
-        self.commit(proposal, outcome)
+        self.commit(proposal, outcome, observer)
     }
 
     /// Records a rollout whose parameters were executed before, without
     /// checking them against this state's proposal: for replaying a run with
     /// new rewards (`psearch rescore`), where the means legitimately differ.
-    pub fn record_executed(&mut self, executed: Proposal, outcome: Outcome) -> Result<&Rollout> {
+    pub fn record_executed(
+        &mut self,
+        executed: Proposal,
+        outcome: Outcome,
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
         if self.is_done() {
-            return Err(Error::Config("the run has already ended".into()));
+            return Err(Error::Protocol("the run has already ended".into()));
         }
         let k = self.state.rollouts.len();
         if executed.index != k || executed.theta.len() != self.state.theta.len() {
-            return Err(Error::Config(format!(
+            return Err(Error::Protocol(format!(
                 "rollout {} cannot be recorded as rollout {k} of this run",
                 executed.index
             )));
         }
-        self.commit(executed, outcome)
+        self.commit(executed, outcome, observer)
     }
 
-    fn commit(&mut self, proposal: Proposal, outcome: Outcome) -> Result<&Rollout> {
+    /// Records a rollout and, at the end of a batch, updates; then tells
+    /// `observer` (the one place observers hear of rollouts and updates).
+    fn commit(
+        &mut self,
+        proposal: Proposal,
+        outcome: Outcome,
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
         let Proposal {
             index: k,
             theta,
@@ -444,6 +474,7 @@ impl Learner {
             }
         }
         self.state.consecutive_successes = successes;
+        let updated = next_theta.is_some();
         if let Some(t) = next_theta {
             let moved = (&t - &self.state.theta).norm();
             self.state.updates += 1;
@@ -460,11 +491,11 @@ impl Learner {
             self.state.theta = t;
         }
         self.state.stopped = stop;
-        Ok(self
-            .state
-            .rollouts
-            .last()
-            .expect("a rollout was just pushed"))
+        observer.on_rollout(&self.state.rollouts[k])?;
+        if updated {
+            observer.on_update(k, &self.state.theta)?;
+        }
+        Ok(())
     }
 
     /// Policy update from the best n, then exploration update from the best
@@ -503,17 +534,18 @@ impl Learner {
         self.state.best(n)
     }
 
-    /// Runs to the end, calling `observe` after every rollout.
-    pub fn run(&mut self, mut observe: impl FnMut(&Rollout)) -> Result<RunRecord> {
-        while !self.is_done() {
-            let before = self.state.rollouts.len();
-            let result = self.step_batch();
-            for r in &self.state.rollouts[before..] {
-                observe(r);
-            }
-            result?;
+    /// The episodic loop: runs to the end of the budget (or success, or
+    /// convergence), telling `observer` of every rollout and update, then of
+    /// the end. Stops at the first error of a component or of the observer;
+    /// every rollout recorded before it stays recorded (and observed), and
+    /// calling `run` again goes on from there. Returns [`Learner::record`].
+    pub fn run(&mut self, observer: &mut dyn Observer) -> Result<RunRecord> {
+        let mut result = Ok(());
+        while !self.is_done() && result.is_ok() {
+            result = self.step_batch(observer).map(drop);
         }
-        Ok(self.record())
+        let end = observer.on_end(self, result.as_ref().err());
+        result.and(end).map(|_| self.record())
     }
 
     /// What the run has produced so far.

@@ -1,8 +1,17 @@
+//! The one error type of psearch and the checks components share.
+
 use std::path::PathBuf;
+
+/// Any error a component or a dependency raises, kept as the source of an [`Error::Source`].
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// Every failure psearch reports. Messages name what was wrong: the config
 /// key, the rollout, the file or the dimension.
+///
+/// Match on the variant to tell a bad config from a corrupt journal, an
+/// out-of-order `tell` or a robot fault; new variants may be added.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A configuration value is invalid; `key` is its dotted path.
     #[error("{key}: {reason}")]
@@ -31,12 +40,48 @@ pub enum Error {
     /// A config file could not be parsed.
     #[error("{0}")]
     Config(String),
+    /// A run's journal is unreadable, or does not match the run it is replayed into.
+    #[error("journal: {0}")]
+    Journal(String),
+    /// A call out of order: a rollout after the run ended, a `tell` for a
+    /// rollout that was not asked, a second run in a folder that holds one.
+    #[error("{0}")]
+    Protocol(String),
     /// A factorization failed (the matrix is named).
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// An error of another type (a robot's protocol error, a parser's),
+    /// with what psearch was doing; the original is its `source()`, to
+    /// downcast.
+    #[error("{context}: {source}")]
+    Source {
+        /// What failed, e.g. "rollout 3: robot".
+        context: String,
+        /// The original error.
+        source: BoxError,
+    },
+}
+
+impl From<serde_json::Error> for Error {
+    fn from(e: serde_json::Error) -> Self {
+        Error::with_source("JSON", e)
+    }
+}
+
+impl From<toml::de::Error> for Error {
+    fn from(e: toml::de::Error) -> Self {
+        Error::Config(e.to_string().trim().to_string())
+    }
+}
+
+impl From<toml::ser::Error> for Error {
+    fn from(e: toml::ser::Error) -> Self {
+        Error::with_source("TOML", e)
+    }
 }
 
 impl Error {
+    /// An invalid config value: `key` (inside its table) and why.
     pub fn param(key: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::InvalidParameter {
             key: key.into(),
@@ -44,10 +89,19 @@ impl Error {
         }
     }
 
+    /// A file that could not be read or written.
     pub fn io(path: impl Into<PathBuf>, cause: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
             cause,
+        }
+    }
+
+    /// An error of another type, with what psearch was doing when it happened.
+    pub fn with_source(context: impl Into<String>, source: impl Into<BoxError>) -> Self {
+        Error::Source {
+            context: context.into(),
+            source: source.into(),
         }
     }
 
@@ -64,12 +118,46 @@ impl Error {
     }
 }
 
+/// psearch's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Checks shared by component `build()`s.
+/// The checks every component's `build()` uses. Each returns the value
+/// when it passes and an [`Error::InvalidParameter`] naming `key` when it
+/// does not.
+///
+/// ```
+/// use psearch_core::error::check;
+/// assert_eq!(check::positive("h", 10.0).unwrap(), 10.0);
+/// let e = check::all_finite("weights", &[1.0, f64::NAN]).unwrap_err();
+/// assert_eq!(e.to_string(), "weights[1]: must be finite, got NaN");
+/// ```
 pub mod check {
     use super::{Error, Result};
 
+    /// `low <= v <= high`, all finite.
+    pub fn in_range(key: &str, v: f64, low: f64, high: f64) -> Result<f64> {
+        if v.is_finite() && (low..=high).contains(&v) {
+            Ok(v)
+        } else {
+            Err(Error::param(
+                key,
+                format!("must be in [{low}, {high}], got {v}"),
+            ))
+        }
+    }
+
+    /// Every entry finite; the error names the first bad one as `key[i]`.
+    pub fn all_finite<'a>(key: &str, values: &'a [f64]) -> Result<&'a [f64]> {
+        match values.iter().position(|v| !v.is_finite()) {
+            None => Ok(values),
+            Some(i) => Err(Error::param(
+                format!("{key}[{i}]"),
+                format!("must be finite, got {}", values[i]),
+            )),
+        }
+    }
+
+    /// `v > 0`, finite.
     pub fn positive(key: &str, v: f64) -> Result<f64> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
@@ -81,6 +169,7 @@ pub mod check {
         }
     }
 
+    /// `v >= 0`, finite.
     pub fn non_negative(key: &str, v: f64) -> Result<f64> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
@@ -92,6 +181,7 @@ pub mod check {
         }
     }
 
+    /// `v` finite.
     pub fn finite(key: &str, v: f64) -> Result<f64> {
         if v.is_finite() {
             Ok(v)
@@ -100,6 +190,7 @@ pub mod check {
         }
     }
 
+    /// `v >= min`.
     pub fn at_least(key: &str, v: usize, min: usize) -> Result<usize> {
         if v >= min {
             Ok(v)
@@ -124,6 +215,7 @@ pub mod check {
         }
     }
 
+    /// Exactly `expected` entries.
     pub fn length(key: &str, got: usize, expected: usize) -> Result<()> {
         if got == expected {
             Ok(())

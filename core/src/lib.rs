@@ -8,18 +8,24 @@ pub mod config;
 pub mod covariance;
 pub mod episodic;
 pub mod error;
+pub mod files;
+pub mod journal;
 pub mod linalg;
+pub mod observer;
 pub mod rollout;
 pub mod traits;
 pub mod trajectory;
 pub mod updaters;
 
 pub use config::{
-    BuildContext, Experiment, ExplorerConfig, PolicyConfig, TaskConfig, UpdaterConfig,
+    BuildContext, BuildOptions, Experiment, ExplorerConfig, LoadedExperiment, PolicyConfig,
+    TaskConfig, UpdaterConfig,
 };
 pub use covariance::Covariance;
 pub use episodic::{Learner, LoopSettings, LoopState, Proposal, RunRecord, StopReason};
-pub use error::{Error, Result};
+pub use error::{BoxError, Error, Result};
+pub use journal::{Journal, SyncPolicy};
+pub use observer::{Observer, on_rollout};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
 pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
 pub use trajectory::{Kinematics, Trajectory};

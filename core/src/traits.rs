@@ -13,8 +13,11 @@ use crate::{Covariance, Outcome, Result, Rollout, RolloutStats, Trajectory};
 /// per kernel) is the same for every dimension and every rollout, which is
 /// what makes PoWER's W_t state-independent.
 pub trait PolicyRepresentation: Send + Sync {
+    /// Degrees of freedom of the movement (columns of a trajectory).
     fn dims(&self) -> usize;
+    /// Basis functions per dimension (columns of the basis).
     fn kernels(&self) -> usize;
+    /// Length of theta: `dims * kernels`.
     fn n_params(&self) -> usize {
         self.dims() * self.kernels()
     }
@@ -22,6 +25,17 @@ pub trait PolicyRepresentation: Send + Sync {
     fn steps(&self) -> usize;
     /// Time between samples, in seconds.
     fn dt(&self) -> f64;
+    /// The movement's duration in seconds, as configured. The default is
+    /// the time of the last sample, `steps * dt` (sample j is at (j + 1) dt),
+    /// which can exceed the configured duration by up to one dt.
+    fn duration(&self) -> f64 {
+        self.steps() as f64 * self.dt()
+    }
+    /// The goal position the movement converges to, one value per
+    /// dimension, for policies that have one (a DMP's g).
+    fn goal(&self) -> Option<DVector<f64>> {
+        None
+    }
     /// The parameters a run starts from (learned from a demonstration, or given).
     fn initial_theta(&self) -> DVector<f64>;
     /// phi(t): `steps x kernels`.
@@ -30,10 +44,12 @@ pub trait PolicyRepresentation: Send + Sync {
     /// [`PolicyRepresentation::new_trajectory`]), without allocating.
     fn rollout_into(&self, theta: &DVector<f64>, out: &mut Trajectory) -> Result<()>;
 
+    /// An all-zero trajectory of this policy's size.
     fn new_trajectory(&self) -> Trajectory {
         Trajectory::zeros(self.steps(), self.dims(), self.dt())
     }
 
+    /// The movement for `theta`, in a new trajectory.
     fn rollout(&self, theta: &DVector<f64>) -> Result<Trajectory> {
         let mut out = self.new_trajectory();
         self.rollout_into(theta, &mut out)?;
@@ -64,11 +80,6 @@ pub trait Explorer: Send {
     /// On error the explorer must be left as it was: the loop then drops
     /// the step and keeps going from the state before it.
     fn adapt(&mut self, ctx: &AdaptContext<'_>) -> Result<()>;
-    /// The state a checkpoint needs (Sigma is enough for the shipped explorers).
-    fn state(&self) -> serde_json::Value {
-        serde_json::to_value(self.covariance()).unwrap_or(serde_json::Value::Null)
-    }
-    fn restore(&mut self, state: serde_json::Value) -> Result<()>;
 }
 
 /// What an updater sees for one policy update.

@@ -37,10 +37,41 @@ impl Trajectory {
     }
 }
 
+/// The sample of a `steps`-sample trajectory nearest time `t` (the inverse
+/// of [`Trajectory::time`]: sample j is at (j + 1) dt), clamped to the
+/// trajectory; a NaN or negative time gives sample 0.
+pub fn nearest_sample(t: f64, steps: usize, dt: f64) -> usize {
+    let j = (t / dt).round() - 1.0;
+    if j.is_nan() || j < 0.0 {
+        0
+    } else {
+        (j as usize).min(steps.saturating_sub(1))
+    }
+}
+
 /// Peaks of a commanded motion, as a task measures it (m/s and m/s^2 for
 /// a Cartesian path).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Kinematics {
     pub peak_speed: f64,
     pub peak_acceleration: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_sample_inverts_time_and_clamps() {
+        let traj = Trajectory::zeros(10, 1, 0.01);
+        for j in 0..10 {
+            assert_eq!(nearest_sample(traj.time(j), 10, 0.01), j);
+            assert_eq!(nearest_sample(traj.time(j) + 0.0049, 10, 0.01), j);
+        }
+        assert_eq!(nearest_sample(0.0, 10, 0.01), 0);
+        assert_eq!(nearest_sample(-1.0, 10, 0.01), 0);
+        assert_eq!(nearest_sample(f64::NAN, 10, 0.01), 0);
+        assert_eq!(nearest_sample(5.0, 10, 0.01), 9);
+        assert_eq!(nearest_sample(5.0, 0, 0.01), 0);
+    }
 }

@@ -263,20 +263,6 @@ impl Explorer for EigenExplorer {
         self.current = self.current.with_lambda(lambda)?;
         Ok(())
     }
-
-    fn restore(&mut self, state: serde_json::Value) -> Result<()> {
-        let cov: Covariance = serde_json::from_value(state)
-            .map_err(|e| Error::Config(format!("explorer state: {e}")))?;
-        if cov.n_params() != self.initial.n_params()
-            || cov.is_diagonal() != self.initial.is_diagonal()
-        {
-            return Err(Error::Config(
-                "explorer state does not match this explorer".into(),
-            ));
-        }
-        self.current = cov;
-        Ok(())
-    }
 }
 
 fn d_adaptive_clamp() -> [f64; 2] {
@@ -322,11 +308,8 @@ pub struct DiagonalConstant {
 
 #[typetag::serde(name = "diagonal-constant")]
 impl ExplorerConfig for DiagonalConstant {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         let cov = diagonal_start(self.variance, &self.variances, policy)?;
         Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)))
     }
@@ -346,11 +329,8 @@ pub struct DiagonalAdaptive {
 
 #[typetag::serde(name = "diagonal-adaptive")]
 impl ExplorerConfig for DiagonalAdaptive {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
         let cov = diagonal_start(self.variance, &self.variances, policy)?;
         Ok(Box::new(EigenExplorer::new(
@@ -397,11 +377,8 @@ pub struct Correlated {
 
 #[typetag::serde(name = "correlated")]
 impl ExplorerConfig for Correlated {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         check::positive("beta_0", self.beta_0)?;
         self.schedule.validate()?;
         let cov = scaled_r_inverse(policy, self.beta_0)?;
@@ -437,11 +414,8 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
 
 #[typetag::serde(name = "eigen-lambda")]
 impl ExplorerConfig for EigenLambda {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         check::positive("beta_0", self.beta_0)?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
         if let Some(s) = &self.step_size {

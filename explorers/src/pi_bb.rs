@@ -29,8 +29,7 @@ use psearch_core::error::check;
 use psearch_core::linalg::symmetric_eigen;
 use psearch_core::updaters::{CostMapping, pi_bb_weights};
 use psearch_core::{
-    AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, PolicyRepresentation,
-    Result,
+    AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, Result,
 };
 use serde::{Deserialize, Serialize};
 
@@ -72,11 +71,8 @@ pub struct PiBbCovarianceConfig {
 
 #[typetag::serde(name = "pi-bb-covariance")]
 impl ExplorerConfig for PiBbCovarianceConfig {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         let (dims, k) = (policy.dims(), policy.kernels());
         let initial = match (self.variance, self.beta_0) {
             (Some(v), None) => {
@@ -222,21 +218,6 @@ impl Explorer for PiBbCovariance {
         // Built fully before it replaces the current Sigma: an error above
         // leaves the explorer as it was.
         self.current = Covariance::eigen(dims, k, Arc::new(psis), lambda)?;
-        Ok(())
-    }
-
-    fn restore(&mut self, state: serde_json::Value) -> Result<()> {
-        let cov: Covariance = serde_json::from_value(state)
-            .map_err(|e| Error::Config(format!("explorer state: {e}")))?;
-        if cov.n_params() != self.current.n_params()
-            || cov.dims() != self.current.dims()
-            || cov.is_diagonal()
-        {
-            return Err(Error::Config(
-                "explorer state does not match this explorer".into(),
-            ));
-        }
-        self.current = cov;
         Ok(())
     }
 }

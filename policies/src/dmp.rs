@@ -19,7 +19,9 @@ use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
-use psearch_core::{BuildContext, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory};
+use psearch_core::{
+    BuildContext, BuildOptions, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::ijspeert::least_squares;
@@ -93,7 +95,8 @@ impl Default for DmpConfig {
 
 #[typetag::serde(name = "dmp")]
 impl PolicyConfig for DmpConfig {
-    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn PolicyRepresentation>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn PolicyRepresentation>> {
+        let ctx = ctx.options;
         Ok(Box::new(Dmp::new(self, ctx)?))
     }
 }
@@ -122,7 +125,7 @@ fn vector_key(key: &str, v: &[f64], dims: usize) -> Result<()> {
 }
 
 impl Dmp {
-    pub fn new(cfg: &DmpConfig, ctx: &BuildContext) -> Result<Self> {
+    pub fn new(cfg: &DmpConfig, ctx: &BuildOptions) -> Result<Self> {
         check::at_least("kernels", cfg.kernels, 1)?;
         check::positive("stiffness", cfg.stiffness)?;
         check::positive("tau", cfg.tau)?;
@@ -339,7 +342,7 @@ mod tests {
         // e = A e^{-alpha t} + (C1 + C2 t) e^{-w t}, w = sqrt(K), D = 2 w,
         // A = -K (g - x0) / (alpha^2 - D alpha + K), C1 = e0 - A, C2 = alpha A + w C1.
         let (x0, g, kk, alpha) = (0.2f64, 1.5f64, 100.0f64, 1.0f64);
-        let p = Dmp::new(&plain(3.0, 8, x0, g), &BuildContext::default()).unwrap();
+        let p = Dmp::new(&plain(3.0, 8, x0, g), &BuildOptions::default()).unwrap();
         let tr = p.rollout(&DVector::zeros(8)).unwrap();
         let w = kk.sqrt();
         let a = -kk * (g - x0) / (alpha * alpha - 2.0 * w * alpha + kk);
@@ -378,7 +381,7 @@ mod tests {
         };
         let p = Dmp::new(
             &cfg,
-            &BuildContext {
+            &BuildOptions {
                 base_dir: dir,
                 ..Default::default()
             },
@@ -402,7 +405,7 @@ mod tests {
             duration: Some(1.0),
             ..Default::default()
         };
-        let e = Dmp::new(&cfg, &BuildContext::default())
+        let e = Dmp::new(&cfg, &BuildOptions::default())
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("start"), "{e}");
@@ -411,7 +414,7 @@ mod tests {
                 stiffness: -1.0,
                 ..plain(1.0, 3, 0.0, 1.0)
             },
-            &BuildContext::default(),
+            &BuildOptions::default(),
         )
         .unwrap_err()
         .to_string();
@@ -428,7 +431,7 @@ mod tests {
             x0 in -1.0f64..1.0,
             g in -1.0f64..1.0,
         ) {
-            let p = Dmp::new(&plain(16.0, 6, x0, g), &BuildContext::default()).unwrap();
+            let p = Dmp::new(&plain(16.0, 6, x0, g), &BuildOptions::default()).unwrap();
             let tr = p.rollout(&DVector::from_vec(w)).unwrap();
             let end = tr.positions[(tr.steps() - 1, 0)];
             prop_assert!((end - g).abs() < 1e-3, "ended at {} for goal {}", end, g);

@@ -16,7 +16,9 @@ use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
-use psearch_core::{BuildContext, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory};
+use psearch_core::{
+    BuildContext, BuildOptions, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::Demonstration;
@@ -86,7 +88,8 @@ impl Default for IjspeertConfig {
 
 #[typetag::serde(name = "ijspeert")]
 impl PolicyConfig for IjspeertConfig {
-    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn PolicyRepresentation>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn PolicyRepresentation>> {
+        let ctx = ctx.options;
         Ok(Box::new(Ijspeert::new(self, ctx)?))
     }
 }
@@ -113,7 +116,7 @@ pub struct Ijspeert {
 }
 
 impl Ijspeert {
-    pub fn new(cfg: &IjspeertConfig, ctx: &BuildContext) -> Result<Self> {
+    pub fn new(cfg: &IjspeertConfig, ctx: &BuildOptions) -> Result<Self> {
         check::at_least("kernels", cfg.kernels, 1)?;
         check::positive("duration", cfg.duration)?;
         check::positive("dt", cfg.dt)?;
@@ -287,7 +290,7 @@ mod tests {
     use super::*;
 
     fn benchmark() -> Ijspeert {
-        Ijspeert::new(&IjspeertConfig::default(), &BuildContext::default()).unwrap()
+        Ijspeert::new(&IjspeertConfig::default(), &BuildOptions::default()).unwrap()
     }
 
     #[test]
@@ -311,7 +314,7 @@ mod tests {
             goal: Some(vec![-1.2]),
             ..Default::default()
         };
-        let p = Ijspeert::new(&cfg, &BuildContext::default()).unwrap();
+        let p = Ijspeert::new(&cfg, &BuildOptions::default()).unwrap();
         let tr = p.rollout(&DVector::zeros(10)).unwrap();
         let omega = 0.5 * 25.0 / 2.0;
         for t in (0..tr.steps()).step_by(5000) {
@@ -344,7 +347,7 @@ mod tests {
         };
         let fitted = Ijspeert::new(
             &cfg,
-            &BuildContext {
+            &BuildOptions {
                 base_dir: dir,
                 ..Default::default()
             },
@@ -362,7 +365,7 @@ mod tests {
                 kernels: 0,
                 ..Default::default()
             },
-            &BuildContext::default(),
+            &BuildOptions::default(),
         )
         .unwrap_err()
         .to_string();
@@ -372,7 +375,7 @@ mod tests {
                 goal: Some(vec![1.0, 2.0]),
                 ..Default::default()
             },
-            &BuildContext::default(),
+            &BuildOptions::default(),
         )
         .unwrap_err()
         .to_string();
@@ -382,7 +385,7 @@ mod tests {
                 demonstration: Some("/nonexistent/demo.csv".into()),
                 ..Default::default()
             },
-            &BuildContext::default(),
+            &BuildOptions::default(),
         )
         .unwrap_err()
         .to_string();

@@ -3,6 +3,7 @@
 //! 1 kHz) + scoring. `cargo bench -p psearch-tasks --bench ball_in_cup`;
 //! criterion reports rollouts per second ("elem/s").
 
+use psearch_core::{BuildContext, LoopSettings};
 use std::path::Path;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -17,13 +18,15 @@ fn rollouts(c: &mut Criterion) {
     let loaded = Experiment::load(&path, &[]).expect("the fig7 config loads");
     let policy = loaded
         .experiment
-        .policy
-        .build(&loaded.context)
+        .build_policy(&loaded.context)
         .expect("the DMP builds");
     let mut task = loaded
         .experiment
         .task
-        .build(policy.as_ref(), &loaded.context)
+        .build(
+            &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT)
+                .with_policy(policy.as_ref()),
+        )
         .expect("the task builds");
     let theta0 = policy.initial_theta();
     // A few fixed, smooth perturbations, so the benchmark is not one path.

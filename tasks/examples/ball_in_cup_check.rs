@@ -47,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.push(format!("seed={seed}"));
                 let l = Experiment::load(path.as_ref(), &s)?;
                 let mut learner = l.experiment.build(&l.context)?;
-                let rec = learner.run(|_| {})?;
+                let rec = learner.run(&mut ())?;
                 let ds: Vec<String> = learner
                     .rollouts()
                     .iter()

@@ -2,9 +2,7 @@
 //! (`psearch ask` writes the trajectory, `psearch tell` reads the rewards
 //! back), so psearch itself never executes one.
 
-use psearch_core::{
-    BuildContext, Error, Outcome, PolicyRepresentation, Result, Task, TaskConfig, Trajectory,
-};
+use psearch_core::{BuildContext, Error, Outcome, Result, Task, TaskConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -13,11 +11,7 @@ pub struct ExternalConfig {}
 
 #[typetag::serde(name = "external")]
 impl TaskConfig for ExternalConfig {
-    fn build(
-        &self,
-        _policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Task>> {
+    fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Task>> {
         Ok(Box::new(External))
     }
 }

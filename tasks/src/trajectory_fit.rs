@@ -11,8 +11,7 @@ use std::path::PathBuf;
 
 use psearch_core::error::check;
 use psearch_core::{
-    BuildContext, Error, Outcome, PolicyRepresentation, Result, Rewards, Task, TaskConfig,
-    Trajectory,
+    BuildContext, BuildOptions, Error, Outcome, Result, Rewards, Task, TaskConfig, Trajectory,
 };
 use serde::{Deserialize, Serialize};
 
@@ -59,15 +58,13 @@ pub struct TrajectoryFitConfig {
 
 #[typetag::serde(name = "trajectory-fit")]
 impl TaskConfig for TrajectoryFitConfig {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        ctx: &BuildContext,
-    ) -> Result<Box<dyn Task>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Task>> {
+        let policy = ctx.policy()?;
+        let options = ctx.options;
         Ok(Box::new(TrajectoryFit::new(
             &self.target,
             policy.steps(),
-            ctx,
+            options,
         )?))
     }
 }
@@ -79,7 +76,7 @@ pub struct TrajectoryFit {
 }
 
 impl TrajectoryFit {
-    pub fn new(target: &Target, steps: usize, ctx: &BuildContext) -> Result<Self> {
+    pub fn new(target: &Target, steps: usize, ctx: &BuildOptions) -> Result<Self> {
         let values: Vec<f64> = match target {
             Target::Sine { divisor, amplitude } => {
                 let divisor = check::positive("target.divisor", *divisor)?;
@@ -161,15 +158,16 @@ impl Task for TrajectoryFit {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use psearch_core::PolicyRepresentation;
     use psearch_core::nalgebra::DVector;
     use psearch_policies::{Ijspeert, IjspeertConfig};
 
     #[test]
     fn initial_policy_return_is_the_benchmarks_0_59180() {
         // trajectory-fit.md: zero weights, no exploration, return 0.59180 to 5 digits.
-        let p = Ijspeert::new(&IjspeertConfig::default(), &BuildContext::default()).unwrap();
+        let p = Ijspeert::new(&IjspeertConfig::default(), &BuildOptions::default()).unwrap();
         let mut task =
-            TrajectoryFit::new(&Target::default(), p.steps(), &BuildContext::default()).unwrap();
+            TrajectoryFit::new(&Target::default(), p.steps(), &BuildOptions::default()).unwrap();
         let tr = p.rollout(&DVector::zeros(10)).unwrap();
         let out = task.execute(&tr, 0).unwrap();
         let Rewards::Linear(r) = out.rewards else {
@@ -181,7 +179,7 @@ mod tests {
 
     #[test]
     fn perfect_fit_scores_one_and_mismatches_are_errors() {
-        let ctx = BuildContext::default();
+        let ctx = BuildOptions::default();
         let mut task = TrajectoryFit::new(
             &Target::Values {
                 values: vec![0.5, -0.5],

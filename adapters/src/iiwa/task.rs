@@ -4,9 +4,7 @@ use std::io::Write;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use psearch_core::{
-    BuildContext, Outcome, PolicyRepresentation, Rewards, Task, TaskConfig, Trajectory,
-};
+use psearch_core::{BuildContext, Outcome, Rewards, Task, TaskConfig, Trajectory};
 use serde_json::json;
 
 use super::client::KstClient;
@@ -67,9 +65,9 @@ impl MotionLog {
 /// The rewards of a measurement: log r = -alpha d^2 at the trajectory sample
 /// nearest t_c, -inf (zero reward) elsewhere. Servo time 0 is the start of
 /// the movement (trajectory time 0) and sample t is at (t + 1) dt, so t_c
-/// maps to sample round(t_c / dt) - 1 (clamped to the trajectory).
+/// maps to [`psearch_core::trajectory::nearest_sample`] (round(t_c / dt) - 1, clamped to the trajectory).
 pub fn rewards_for(d_mm: f64, t_c_s: f64, alpha: f64, steps: usize, dt: f64) -> (Vec<f64>, usize) {
-    let idx = (((t_c_s / dt).round() - 1.0).max(0.0) as usize).min(steps.saturating_sub(1));
+    let idx = psearch_core::trajectory::nearest_sample(t_c_s, steps, dt);
     let mut r = vec![f64::NEG_INFINITY; steps];
     if steps > 0 {
         r[idx] = -alpha * d_mm * d_mm;
@@ -515,11 +513,9 @@ impl Task for IiwaTask {
 
 #[typetag::serde(name = "iiwa")]
 impl TaskConfig for IiwaTaskConfig {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        ctx: &BuildContext,
-    ) -> psearch_core::Result<Box<dyn Task>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> psearch_core::Result<Box<dyn Task>> {
+        let policy = ctx.policy()?;
+        let options = ctx.options;
         if policy.dims() != 2 {
             return Err(psearch_core::Error::Dimension {
                 what: "the iiwa task's policy (end-effector x and z)".into(),
@@ -527,13 +523,18 @@ impl TaskConfig for IiwaTaskConfig {
                 got: policy.dims(),
             });
         }
-        let operator: Box<dyn Operator> = if ctx.assume_yes {
+        let operator: Box<dyn Operator> = if options.assume_yes {
             Box::new(AutoOperator::default())
         } else {
             Box::new(TerminalOperator::stdio())
         };
-        let task =
-            IiwaTask::from_config(self, &ctx.base_dir, ctx.assume_yes, ctx.dry_run, operator)?;
+        let task = IiwaTask::from_config(
+            self,
+            &options.base_dir,
+            options.assume_yes,
+            options.dry_run,
+            operator,
+        )?;
         Ok(Box::new(task))
     }
 }

@@ -198,7 +198,7 @@ impl Default for Pi2Config {
 
 #[typetag::serde(name = "pi2")]
 impl UpdaterConfig for Pi2Config {
-    fn build(&self, _ctx: &BuildContext) -> Result<Box<dyn Updater>> {
+    fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
         Ok(Box::new(Pi2::new(self.h, self.cost, self.projection)?))
     }
 }
@@ -224,7 +224,7 @@ impl Default for PiBbConfig {
 
 #[typetag::serde(name = "pi-bb")]
 impl UpdaterConfig for PiBbConfig {
-    fn build(&self, _ctx: &BuildContext) -> Result<Box<dyn Updater>> {
+    fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
         Ok(Box::new(PiBb::new(self.h, self.cost)?))
     }
 }

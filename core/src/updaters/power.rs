@@ -58,7 +58,7 @@ fn default_prior_weight() -> f64 {
 
 #[typetag::serde(name = "power")]
 impl UpdaterConfig for PowerConfig {
-    fn build(&self, _ctx: &BuildContext) -> Result<Box<dyn Updater>> {
+    fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
         crate::error::check::non_negative("prior_weight", self.prior_weight)?;
         let mut p = Power::new(self.weights);
         p.prior_weight = self.prior_weight;

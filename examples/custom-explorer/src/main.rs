@@ -12,15 +12,13 @@
 //!
 //! CONFIG defaults to `one-fifth.toml` beside this crate's Cargo.toml.
 
+use psearch::BuildContext;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use psearch::error::check;
 use psearch::nalgebra::DVector;
-use psearch::{
-    AdaptContext, BuildContext, Covariance, Error, Experiment, Explorer, ExplorerConfig,
-    PolicyRepresentation, Result,
-};
+use psearch::{AdaptContext, Covariance, Error, Experiment, Explorer, ExplorerConfig, Result};
 use serde::{Deserialize, Serialize};
 
 fn default_gain() -> f64 {
@@ -50,11 +48,8 @@ struct OneFifthConfig {
 
 #[typetag::serde(name = "one-fifth")]
 impl ExplorerConfig for OneFifthConfig {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Explorer>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
+        let policy = ctx.policy()?;
         // Errors name the key; psearch prefixes the table ("explorer.gain").
         let initial = match (self.beta_0, self.variance) {
             (Some(b), None) => {
@@ -117,19 +112,6 @@ impl Explorer for OneFifth {
         self.scale = scale;
         Ok(())
     }
-
-    fn state(&self) -> serde_json::Value {
-        serde_json::json!({ "scale": self.scale })
-    }
-
-    fn restore(&mut self, state: serde_json::Value) -> Result<()> {
-        let scale = state["scale"]
-            .as_f64()
-            .ok_or_else(|| Error::Config("one-fifth: the state has no `scale`".into()))?;
-        self.current = self.initial.with_lambda(self.initial.lambda() * scale)?;
-        self.scale = scale;
-        Ok(())
-    }
 }
 
 fn main() -> ExitCode {
@@ -165,7 +147,7 @@ fn real_main() -> Result<()> {
     // (tests/runs.rs fails if either registration were dropped).
     let loaded = Experiment::load(&config, &overrides)?;
     let mut learner = loaded.experiment.build(&loaded.context)?;
-    let record = learner.run(|_| {})?;
+    let record = learner.run(&mut ())?;
     let first = record.returns.first().copied().unwrap_or(f64::NAN);
     let last = record.returns.last().copied().unwrap_or(f64::NAN);
     println!(

@@ -22,7 +22,7 @@ pub mod sim;
 pub mod tracking;
 
 use psearch_core::config::{BuildContext, TaskConfig};
-use psearch_core::{Error, Outcome, PolicyRepresentation, Result, Task, Trajectory};
+use psearch_core::{Error, Outcome, Result, Task, Trajectory};
 
 pub use params::{BallInCupConfig, Params, SwingDirection};
 pub use score::{ALPHA, Measurement, ScoredBy, log_reward, measure};
@@ -30,11 +30,8 @@ pub use sim::{BallStart, Event, EventKind, Recording, Sample, Simulator, Summary
 
 #[typetag::serde(name = "ball-in-cup")]
 impl TaskConfig for BallInCupConfig {
-    fn build(
-        &self,
-        policy: &dyn PolicyRepresentation,
-        _ctx: &BuildContext,
-    ) -> Result<Box<dyn Task>> {
+    fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Task>> {
+        let policy = ctx.policy()?;
         if policy.dims() != 2 {
             return Err(Error::Dimension {
                 what: "ball-in-cup policy dimensions (x, z)".into(),

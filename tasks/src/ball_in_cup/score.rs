@@ -123,15 +123,7 @@ pub fn measure(s: &Summary, swing: SwingDirection, steps: usize, dt: f64) -> Mea
     }
 }
 
-/// The trajectory sample nearest time t (sample j is at (j + 1) dt).
-pub fn nearest_sample(t: f64, steps: usize, dt: f64) -> usize {
-    let j = (t / dt).round() - 1.0;
-    if j.is_nan() || j < 0.0 {
-        0
-    } else {
-        (j as usize).min(steps.saturating_sub(1))
-    }
-}
+pub use psearch_core::trajectory::nearest_sample;
 
 /// The rewards of a measurement: `-0.01 d^2` at the reward sample, `-inf`
 /// elsewhere.

@@ -7,8 +7,11 @@
 //!   and the time,
 //! - after every update: the new mean theta.
 //!
-//! Each record is written, flushed and synced before the next rollout
-//! starts. A run is resumed by replaying the records through a freshly
+//! How often the file is synced to disk is the [`SyncPolicy`]: after every
+//! record for a robot (a rollout is expensive and must survive a power
+//! cut), at most every 100 ms for a simulation (a lost tail is recomputed
+//! in milliseconds). A killed process loses nothing either way beyond what
+//! was not yet written. A run is resumed by replaying the records through a freshly
 //! built learner: proposals are a function of (seed, state), so replay
 //! re-proposes every rollout and checks it against the journal, and the
 //! updates it recomputes must land on the journaled means bit for bit.
@@ -16,21 +19,28 @@
 //! else that does not parse, or does not match, is refused.
 
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
-use psearch_core::nalgebra::DVector;
-use psearch_core::{Error, Learner, Outcome, Proposal, Result, Rewards, Rollout};
+use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
+use crate::{Error, Learner, Observer, Outcome, Proposal, Result, Rewards, Rollout};
+
+/// The journal's file name inside a run's folder.
 pub const FILE: &str = "journal.jsonl";
 const FORMAT: u32 = 1;
 
+/// A rollout's rewards as journaled.
+///
 /// JSON has no infinities; a log-reward of -inf (a zero reward) is `null`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum JournalRewards {
+    /// Per-step rewards r_t.
     Linear(Vec<f64>),
+    /// Per-step ln r_t; `None` for ln 0.
     Log(Vec<Option<f64>>),
 }
 
@@ -56,9 +66,12 @@ impl From<&JournalRewards> for Rewards {
     }
 }
 
+/// One line of the journal.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+#[allow(missing_docs)] // the fields are described in the module docs
 pub enum Record {
+    /// The first line.
     Header {
         format: u32,
         psearch_version: String,
@@ -69,6 +82,7 @@ pub enum Record {
         /// Where the config's relative paths resolve.
         base_dir: PathBuf,
     },
+    /// An executed rollout.
     Rollout {
         index: usize,
         theta: Vec<f64>,
@@ -78,13 +92,12 @@ pub enum Record {
         measurement: serde_json::Value,
         unix_time: f64,
     },
-    Update {
-        after: usize,
-        theta: Vec<f64>,
-    },
+    /// The mean after an update.
+    Update { after: usize, theta: Vec<f64> },
 }
 
 impl Record {
+    /// The header of a new run's journal.
     pub fn header(name: &str, config: &str, base_dir: &Path) -> Self {
         Record::Header {
             format: FORMAT,
@@ -95,6 +108,7 @@ impl Record {
         }
     }
 
+    /// The record of a rollout, stamped with the current time.
     pub fn rollout(r: &Rollout) -> Self {
         Record::Rollout {
             index: r.index,
@@ -111,71 +125,124 @@ impl Record {
     }
 }
 
-/// An open journal, appended record by record.
+/// When the journal is forced to disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SyncPolicy {
+    /// Every record is written and synced before the loop goes on: for a
+    /// robot or an outside executor, where a rollout is expensive.
+    #[default]
+    EveryRecord,
+    /// Records are buffered and synced at most every `Duration` (and at the
+    /// end): for simulations, where a tail lost to a crash is simply redone.
+    Interval(Duration),
+}
+
+impl SyncPolicy {
+    /// The default for simulations: sync at most every 100 ms.
+    pub const BATCHED: SyncPolicy = SyncPolicy::Interval(Duration::from_millis(100));
+
+    /// The safe default for a task: every record unless it can be
+    /// duplicated (a simulation).
+    pub fn for_task(simulated: bool) -> Self {
+        if simulated {
+            Self::BATCHED
+        } else {
+            Self::EveryRecord
+        }
+    }
+}
+
+/// An open journal, appended record by record. It is an [`Observer`]: run a
+/// learner with it to journal every rollout and update.
 pub struct Journal {
     path: PathBuf,
-    file: File,
+    file: BufWriter<File>,
+    policy: SyncPolicy,
+    last_sync: Instant,
 }
 
 impl Journal {
     /// Creates DIR/journal.jsonl holding only its header, atomically: the
     /// journal either does not exist or has a complete header.
-    pub fn create(dir: &Path, header: &Record) -> Result<Self> {
+    pub fn create(dir: &Path, header: &Record, policy: SyncPolicy) -> Result<Self> {
         let path = dir.join(FILE);
         let line = to_line(header)?;
-        crate::output::write_atomic(&path, line.as_bytes())?;
-        Self::open(&path)
+        crate::files::write_atomic(&path, line.as_bytes())?;
+        Self::open(&path, policy)
     }
 
     /// Opens an existing journal for appending.
-    pub fn open(path: &Path) -> Result<Self> {
+    pub fn open(path: &Path, policy: SyncPolicy) -> Result<Self> {
         let file = OpenOptions::new()
             .append(true)
             .open(path)
             .map_err(|e| Error::io(path, e))?;
         Ok(Journal {
             path: path.to_path_buf(),
-            file,
+            file: BufWriter::with_capacity(1 << 16, file),
+            policy,
+            last_sync: Instant::now(),
         })
     }
 
-    /// Appends one record and syncs it to disk.
+    /// Appends one record; syncs it as the policy says.
     pub fn append(&mut self, record: &Record) -> Result<()> {
         let line = to_line(record)?;
         self.file
             .write_all(line.as_bytes())
-            .and_then(|_| self.file.sync_data())
-            .map_err(|e| Error::io(&self.path, e))
+            .map_err(|e| Error::io(&self.path, e))?;
+        let due = match self.policy {
+            SyncPolicy::EveryRecord => true,
+            SyncPolicy::Interval(d) => self.last_sync.elapsed() >= d,
+        };
+        if due { self.sync() } else { Ok(()) }
     }
 
-    /// Appends a rollout and, when the loop updated after it, the new mean.
-    pub fn append_step(
-        &mut self,
-        rollout: &Rollout,
-        learner: &Learner,
-        updated: bool,
-    ) -> Result<()> {
-        self.append(&Record::rollout(rollout))?;
-        if updated {
-            self.append(&Record::Update {
-                after: rollout.index,
-                theta: learner.theta().iter().copied().collect(),
-            })?;
-        }
+    /// Writes out everything buffered and syncs it to disk.
+    pub fn sync(&mut self) -> Result<()> {
+        self.file
+            .flush()
+            .and_then(|_| self.file.get_ref().sync_data())
+            .map_err(|e| Error::io(&self.path, e))?;
+        self.last_sync = Instant::now();
         Ok(())
     }
 }
 
+impl Observer for Journal {
+    fn on_rollout(&mut self, rollout: &Rollout) -> Result<()> {
+        self.append(&Record::rollout(rollout))
+    }
+    fn on_update(&mut self, after: usize, theta: &DVector<f64>) -> Result<()> {
+        self.append(&Record::Update {
+            after,
+            theta: theta.iter().copied().collect(),
+        })
+    }
+    fn on_end(&mut self, _: &Learner, _: Option<&Error>) -> Result<()> {
+        self.sync()
+    }
+}
+
+impl Drop for Journal {
+    fn drop(&mut self) {
+        // A journal dropped on an error path still writes what it holds.
+        let _ = self.file.flush();
+    }
+}
+
 fn to_line(record: &Record) -> Result<String> {
-    let mut s =
-        serde_json::to_string(record).map_err(|e| Error::Config(format!("journal record: {e}")))?;
+    let mut s = serde_json::to_string(record)
+        .map_err(|e| Error::Journal(format!("cannot serialize a record: {e}")))?;
     s.push('\n');
     Ok(s)
 }
 
 /// A journal as read back.
 pub struct Contents {
+    /// The first line.
     pub header: Record,
+    /// The rest, in order.
     pub records: Vec<Record>,
     /// Bytes of a torn last record that [`read`] dropped (0 when intact).
     pub torn_bytes: usize,
@@ -191,15 +258,15 @@ pub fn read(dir: &Path) -> Result<Contents> {
     let intact = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
     let torn_bytes = text.len() - intact;
     let body = std::str::from_utf8(&text[..intact])
-        .map_err(|_| Error::Config(format!("{}: not UTF-8 text", path.display())))?;
+        .map_err(|_| Error::Journal(format!("{}: not UTF-8 text", path.display())))?;
     let mut records = Vec::new();
     for (no, line) in body.lines().enumerate() {
         let r: Record = serde_json::from_str(line)
-            .map_err(|e| Error::Config(format!("{}: line {}: {e}", path.display(), no + 1)))?;
+            .map_err(|e| Error::Journal(format!("{}: line {}: {e}", path.display(), no + 1)))?;
         records.push(r);
     }
     if records.is_empty() {
-        return Err(Error::Config(format!(
+        return Err(Error::Journal(format!(
             "{}: no header (the run never started)",
             path.display()
         )));
@@ -212,7 +279,7 @@ pub fn read(dir: &Path) -> Result<Contents> {
             ..
         } => {
             if *format != FORMAT || psearch_version != env!("CARGO_PKG_VERSION") {
-                return Err(Error::Config(format!(
+                return Err(Error::Journal(format!(
                     "{}: written by psearch {psearch_version} (journal format {format}); this is psearch {} (format {FORMAT})",
                     path.display(),
                     env!("CARGO_PKG_VERSION")
@@ -220,7 +287,7 @@ pub fn read(dir: &Path) -> Result<Contents> {
             }
         }
         _ => {
-            return Err(Error::Config(format!(
+            return Err(Error::Journal(format!(
                 "{}: line 1 is not a header",
                 path.display()
             )));
@@ -261,7 +328,7 @@ pub fn replay(
     mut rescore: Option<Scorer<'_>>,
 ) -> Result<()> {
     let mismatch =
-        |what: String| Error::Config(format!("the journal does not match this run: {what}"));
+        |what: String| Error::Journal(format!("the journal does not match this run: {what}"));
     for record in records {
         // New rewards may end a run sooner (success); the rest is moot.
         if rescore.is_some() && learner.is_done() {
@@ -293,10 +360,9 @@ pub fn replay(
                 };
                 match rescore {
                     // The executed parameters stand; only their scores change.
-                    Some(_) => learner.record_executed(proposal, outcome).map(drop)?,
+                    Some(_) => learner.record_executed(proposal, outcome, &mut ())?,
                     None => learner
-                        .tell(proposal, outcome)
-                        .map(drop)
+                        .tell(proposal, outcome, &mut ())
                         .map_err(|e| mismatch(e.to_string()))?,
                 }
             }

@@ -1,0 +1,495 @@
+//! The `psearch` command line, as a library function: a lab's binary gets
+//! every subcommand (run, resume, sweep, ask/tell, rescore, render, check,
+//! ...) with its own components registered next to psearch's.
+//!
+//! ```no_run
+//! // src/main.rs of a lab's crate that defines its own components.
+//! fn main() -> std::process::ExitCode {
+//!     psearch::cli::main()
+//! }
+//! ```
+//!
+//! Components defined in the binary crate itself are always registered. If
+//! they live in a library crate, the binary must name something of that
+//! library (for example call a `pub fn link() {}` of it before
+//! `psearch::cli::main()`): the linker keeps a library's typetag
+//! registrations only when the binary uses the library. A run's folder can
+//! be resumed only by a binary that has its components.
+
+use std::ffi::OsString;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::run::{RunOptions, run_experiment};
+use crate::sweep::{SweepOptions, sweep};
+use crate::{BuildOptions, Experiment, SyncPolicy};
+
+#[derive(Parser)]
+#[command(
+    name = "psearch",
+    version,
+    about = "Episodic policy search for robot trajectory learning"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one experiment: writes DIR/curve.csv, summary.json, config.toml, curve.svg.
+    Run {
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Overrides the config's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override a config value, e.g. --set explorer.beta_0=500 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Replace a run already in DIR.
+        #[arg(long)]
+        force: bool,
+        /// Answer yes to every operator confirmation. Only for the virtual robot and tests:
+        /// never use it with a real robot.
+        #[arg(long)]
+        yes: bool,
+        /// Go through everything but the robot's motion.
+        #[arg(long)]
+        dry_run: bool,
+        /// When the journal is synced to disk (default: every rollout for a robot or an outside
+        /// executor, batched for a simulation).
+        #[arg(long, value_enum)]
+        journal_sync: Option<JournalSync>,
+    },
+    /// Continue a run that was stopped (killed, crashed, power cut) from its journal; it ends
+    /// with the same curve and final theta as the run left alone.
+    Resume {
+        dir: PathBuf,
+        /// Answer yes to every operator confirmation (virtual robot and tests only).
+        #[arg(long)]
+        yes: bool,
+        #[arg(long)]
+        dry_run: bool,
+        /// When the journal is synced to disk (default as for `run`).
+        #[arg(long, value_enum)]
+        journal_sync: Option<JournalSync>,
+    },
+    /// Write the next rollout of a run executed by other software to DIR/next.json and
+    /// DIR/next.csv (starting the run from --config the first time).
+    Ask {
+        dir: PathBuf,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
+    /// Read the result of the rollout asked last (JSON: {"index": K, "rewards": [...]} or
+    /// "log_rewards" or "measurement"), update, and write the next rollout.
+    Tell { dir: PathBuf, result: PathBuf },
+    /// Recompute a run's rewards from its stored measurements with another [task] (from FILE)
+    /// and replay its updates, without executing any rollout.
+    Rescore {
+        dir: PathBuf,
+        #[arg(long)]
+        task: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Run every config for seeds 0..N-1 in parallel: DIR/NAME/curve.csv, DIR/summary.csv,
+    /// DIR/comparison.svg.
+    Sweep {
+        #[arg(required = true)]
+        configs: Vec<PathBuf>,
+        #[arg(long)]
+        seeds: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a value in every config (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Run only shard I of N (1-based) of the (config, seed) jobs, e.g. for a Slurm job
+        /// array; combine the shards' folders with `psearch merge`.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<crate::sweep::Shard>,
+        /// Run every config at each value of a key (repeatable: the product of all grids),
+        /// e.g. `--grid explorer.beta_0=[2e-7,2e-6,2e-5]`. One summary row per (config, point).
+        #[arg(long = "grid", value_name = "KEY=[V,...]")]
+        grid: Vec<crate::sweep::GridAxis>,
+    },
+    /// Combine sweep folders (the shards of one sweep) into one sweep's tables and plot.
+    Merge {
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The virtual KUKA iiwa: answers the KST protocol on a loopback port like the robot's
+    /// server, and plays the camera. Serves one client, then exits when it sends `end`.
+    IiwaSim {
+        #[arg(long, default_value = "127.0.0.1:30001")]
+        listen: std::net::SocketAddr,
+        /// Where the simulated camera listens for episode announcements.
+        #[arg(long, default_value = "127.0.0.1:30002")]
+        camera: std::net::SocketAddr,
+        /// Run without the simulated camera (rewards then come from the operator or a file).
+        #[arg(long)]
+        no_camera: bool,
+        /// The iiwa experiment to serve: the robot takes its tool and nominal posture, and the
+        /// camera simulates ball-in-cup on the executed cup path in its frame. Without it the
+        /// camera is a stand-in that reports a fixed target.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Draw a ball-in-cup rollout: cup and ball paths, the string at a few instants and the
+    /// catch point (DIR/rollout.svg and .png), and its time series (DIR/rollout.csv). The initial
+    /// policy by default; --from RUN takes that run's final mean, or --rollout K of it.
+    Render {
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        from: Option<PathBuf>,
+        #[arg(long, requires = "from")]
+        rollout: Option<usize>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
+    /// Validate configs (parse and build every component) without running anything.
+    Check {
+        #[arg(required = true)]
+        configs: Vec<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
+}
+
+/// `--journal-sync`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum JournalSync {
+    /// Sync after every record (robots, outside executors).
+    EveryRollout,
+    /// Sync at most every 100 ms and at the end (simulations).
+    Batched,
+}
+
+impl From<JournalSync> for SyncPolicy {
+    fn from(s: JournalSync) -> Self {
+        match s {
+            JournalSync::EveryRollout => SyncPolicy::EveryRecord,
+            JournalSync::Batched => SyncPolicy::BATCHED,
+        }
+    }
+}
+
+/// The command line on this process's arguments; returns the exit code
+/// (errors are printed to stderr).
+pub fn main() -> ExitCode {
+    main_from(std::env::args_os())
+}
+
+/// The command line on `args` (the first is the program name).
+pub fn main_from<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    crate::link_components();
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            // --help and --version are not errors.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    match execute(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("psearch: error: {}", error_chain(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// An error and its causes, `a: b: c`, skipping a cause whose text its
+/// parent's message already ends with.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.ends_with(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
+fn report_asked(asked: crate::external::Asked, dir: &std::path::Path) {
+    match asked {
+        crate::external::Asked::Next(n) => println!(
+            "rollout {}: trajectory in {} and {}",
+            n.index,
+            dir.join("next.json").display(),
+            dir.join("next.csv").display()
+        ),
+        crate::external::Asked::Finished(s) => println!(
+            "{}: finished after {} rollouts, final return {:.6}",
+            s.name,
+            s.rollouts,
+            s.final_return.unwrap_or(f64::NAN)
+        ),
+    }
+}
+
+/// A sweep exits non-zero when any run failed, after writing the others.
+fn report_failures(results: &[crate::sweep::ConfigResult], out: &std::path::Path) -> Result<()> {
+    let failed: Vec<String> = results
+        .iter()
+        .flat_map(|r| {
+            r.failures
+                .iter()
+                .map(move |(s, e)| format!("{} seed {s}: {e}", r.name))
+        })
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} run(s) failed (the others are written to {}):\n  {}",
+            failed.len(),
+            out.display(),
+            failed.join("\n  ")
+        );
+    }
+    Ok(())
+}
+
+fn execute(cli: Cli) -> Result<()> {
+    let progress = std::io::stderr().is_terminal();
+    match cli.command {
+        Command::Run {
+            config,
+            out,
+            seed,
+            mut overrides,
+            force,
+            yes,
+            dry_run,
+            journal_sync,
+        } => {
+            if let Some(s) = seed {
+                overrides.push(format!("seed={s}"));
+            }
+            let mut loaded = Experiment::load(&config, &overrides)?;
+            loaded.context = BuildOptions {
+                assume_yes: yes,
+                dry_run,
+                ..loaded.context
+            };
+            let learner = loaded
+                .experiment
+                .build(&loaded.context)
+                .with_context(|| format!("{}", config.display()))?;
+            let summary = run_experiment(
+                &loaded,
+                learner,
+                &RunOptions {
+                    out: out.clone(),
+                    force,
+                    progress,
+                    sync: journal_sync.map(SyncPolicy::from),
+                },
+            )
+            .with_context(|| {
+                format!(
+                    "run {} (files so far are in {})",
+                    config.display(),
+                    out.display()
+                )
+            })?;
+            println!(
+                "{}: {} rollouts, final return {:.6}, {:.3} s -> {}",
+                summary.name,
+                summary.rollouts,
+                summary.final_return.unwrap_or(f64::NAN),
+                summary.wall_seconds,
+                out.display()
+            );
+        }
+        Command::Resume {
+            dir,
+            yes,
+            dry_run,
+            journal_sync,
+        } => {
+            let context = BuildOptions {
+                assume_yes: yes,
+                dry_run,
+                ..Default::default()
+            };
+            let summary =
+                crate::run::resume(&dir, context, progress, journal_sync.map(SyncPolicy::from))
+                    .with_context(|| format!("resume {}", dir.display()))?;
+            println!(
+                "{}: {} rollouts, final return {:.6} -> {}",
+                summary.name,
+                summary.rollouts,
+                summary.final_return.unwrap_or(f64::NAN),
+                dir.display()
+            );
+        }
+        Command::Sweep {
+            configs,
+            seeds,
+            out,
+            overrides,
+            threads,
+            shard,
+            grid,
+        } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build_global()
+                    .context("--threads")?;
+            }
+            let results = sweep(
+                &configs,
+                &SweepOptions {
+                    seeds,
+                    out: out.clone(),
+                    overrides,
+                    grid,
+                    progress,
+                    shard,
+                },
+            )?;
+            match shard {
+                None => print!(
+                    "{}",
+                    std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default()
+                ),
+                Some(s) => println!(
+                    "shard {}/{} written to {}; combine all shards with `psearch merge`",
+                    s.index,
+                    s.count,
+                    out.display()
+                ),
+            }
+            report_failures(&results, &out)?;
+        }
+        Command::Ask {
+            dir,
+            config,
+            overrides,
+        } => {
+            let loaded = config
+                .map(|c| Experiment::load(&c, &overrides))
+                .transpose()?;
+            report_asked(crate::external::ask(&dir, loaded.as_ref())?, &dir);
+        }
+        Command::Tell { dir, result } => {
+            let text = std::fs::read_to_string(&result)
+                .with_context(|| format!("{}", result.display()))?;
+            let parsed: crate::external::TellResult =
+                serde_json::from_str(&text).with_context(|| format!("{}", result.display()))?;
+            report_asked(crate::external::tell(&dir, &parsed)?, &dir);
+        }
+        Command::Rescore { dir, task, out } => {
+            let s = crate::external::rescore(&dir, &task, &out)?;
+            println!(
+                "{}: {} rollouts, final return {:.6} -> {}",
+                s.name,
+                s.rollouts,
+                s.final_return.unwrap_or(f64::NAN),
+                out.display()
+            );
+        }
+        Command::Merge { dirs, out } => {
+            let results = crate::sweep::merge(&dirs, &out)?;
+            print!(
+                "{}",
+                std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default()
+            );
+            report_failures(&results, &out)?;
+        }
+        Command::IiwaSim {
+            listen,
+            camera,
+            no_camera,
+            config,
+        } => {
+            let mut options = match config {
+                Some(c) => crate::virtual_camera::sim_options_for(&Experiment::load(&c, &[])?)?,
+                None => crate::adapters::iiwa::SimOptions::default(),
+            };
+            if no_camera {
+                options.camera = None;
+                options.camera_listen = None;
+            } else {
+                options.camera_listen = Some(camera);
+            }
+            eprintln!("psearch: virtual iiwa listening on {listen}");
+            crate::adapters::iiwa::sim::serve(listen, options).context("iiwa-sim")?;
+        }
+        Command::Render {
+            config,
+            out,
+            from,
+            rollout,
+            overrides,
+        } => {
+            let loaded = Experiment::load(&config, &overrides)?;
+            let theta = match (&from, rollout) {
+                (None, _) => None,
+                (Some(run), Some(k)) => {
+                    let r = crate::run::reopen(run, BuildOptions::default())?;
+                    let theta = r.learner.rollouts().get(k).map(|r| r.theta.clone());
+                    Some(theta.with_context(|| format!("{} has no rollout {k}", run.display()))?)
+                }
+                (Some(run), None) => Some(
+                    crate::run::reopen(run, BuildOptions::default())?
+                        .learner
+                        .theta()
+                        .clone(),
+                ),
+            };
+            std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
+            let (svg, png, csv) = (
+                out.join("rollout.svg"),
+                out.join("rollout.png"),
+                out.join("rollout.csv"),
+            );
+            let m = crate::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)?;
+            println!(
+                "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {} (.svg, .png, .csv)",
+                m.d_mm,
+                m.t_c,
+                m.caught,
+                out.join("rollout").display()
+            );
+        }
+        Command::Check { configs, overrides } => {
+            crate::sweep::load_all(&configs, &overrides)?;
+            for c in &configs {
+                println!("ok: {}", c.display());
+            }
+        }
+    }
+    Ok(())
+}
