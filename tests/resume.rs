@@ -74,24 +74,32 @@ fn delays(n: usize) -> Vec<u64> {
         .collect()
 }
 
-#[test]
-fn kill_9_at_random_moments_then_resume_gives_the_uninterrupted_run() {
-    let reference = reference("kill");
+/// Kills `psearch run` (and sometimes its resume) after deterministic
+/// "random" delays divided by `slow_down`, then resumes to the end; the
+/// curve and final mean must be the uninterrupted run's.
+fn kill_9_then_resume(sync: &str, rollouts: &str, slow_down: u64) {
+    let args = |cmd: &str, dir: &Path| -> Vec<String> {
+        let mut a = vec![cmd.to_string()];
+        if cmd == "run" {
+            a.extend([config(), "--set".into(), rollouts.into(), "--out".into()]);
+        }
+        a.extend([
+            dir.to_string_lossy().into_owned(),
+            "--journal-sync".into(),
+            sync.into(),
+        ]);
+        a
+    };
+    let reference = tmp(&format!("reference-{sync}"));
+    let o = bin().args(args("run", &reference)).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let curve = read(&reference.join("curve.csv"));
     let theta = final_theta(&reference);
+    let mut interrupted = 0;
     for (i, ms) in delays(8).into_iter().enumerate() {
-        let dir = tmp(&format!("killed-{i}"));
-        let mut child = bin()
-            .args([
-                "run",
-                &config(),
-                "--out",
-                dir.to_str().unwrap(),
-                "--set",
-                ROLLOUTS,
-            ])
-            .spawn()
-            .unwrap();
+        let ms = ms / slow_down;
+        let dir = tmp(&format!("killed-{sync}-{i}"));
+        let mut child = bin().args(args("run", &dir)).spawn().unwrap();
         std::thread::sleep(Duration::from_millis(ms));
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
@@ -100,25 +108,42 @@ fn kill_9_at_random_moments_then_resume_gives_the_uninterrupted_run() {
             assert!(!dir.join("curve.csv").exists());
             continue;
         }
+        if !dir.join("summary.json").exists() {
+            interrupted += 1;
+        }
         // Kill the resume too, sometimes, before letting one finish.
         if i % 3 == 0 {
-            let mut again = bin()
-                .args(["resume", dir.to_str().unwrap()])
-                .spawn()
-                .unwrap();
+            let mut again = bin().args(args("resume", &dir)).spawn().unwrap();
             std::thread::sleep(Duration::from_millis(ms / 2));
             let _ = again.kill();
             let _ = again.wait();
         }
-        let o = resume(&dir);
+        let o = bin().args(args("resume", &dir)).output().unwrap();
         assert!(
             o.status.success(),
-            "kill after {ms} ms: {}",
+            "{sync}, kill after {ms} ms: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        assert_eq!(read(&dir.join("curve.csv")), curve, "kill after {ms} ms");
-        assert_eq!(final_theta(&dir), theta, "kill after {ms} ms");
+        assert_eq!(
+            read(&dir.join("curve.csv")),
+            curve,
+            "{sync}, kill after {ms} ms"
+        );
+        assert_eq!(final_theta(&dir), theta, "{sync}, kill after {ms} ms");
     }
+    assert!(interrupted > 0, "{sync}: no kill landed inside a run");
+}
+
+#[test]
+fn kill_9_at_random_moments_then_resume_gives_the_uninterrupted_run() {
+    kill_9_then_resume("every-rollout", ROLLOUTS, 1);
+}
+
+#[test]
+fn kill_9_with_a_batched_journal_then_resume_gives_the_uninterrupted_run() {
+    // A batched journal makes a run about 10x faster: a longer budget and
+    // shorter delays, so that kills land inside it.
+    kill_9_then_resume("batched", "rollouts=3000", 4);
 }
 
 #[test]

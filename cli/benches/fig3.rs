@@ -1,9 +1,12 @@
 //! Benchmarks of the trajectory-fitting benchmark (Fig. 3): one rollout, one
-//! PoWER update, one whole 1200-update run.
+//! PoWER update, one whole 1200-update run, and that run as `psearch run`
+//! does it (journal, curve.csv, summary.json, curve.svg on disk) under each
+//! journal sync policy.
 //!
 //! cargo bench --bench fig3
 
-use psearch::{BuildContext, LoopSettings};
+use psearch::run::{RunOptions, run_experiment};
+use psearch::{BuildContext, LoopSettings, SyncPolicy};
 use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -106,6 +109,40 @@ fn benches(c: &mut Criterion) {
             b.iter(|| {
                 let mut l = loaded.experiment.build(&loaded.context).unwrap();
                 l.run(&mut ()).unwrap()
+            })
+        });
+    }
+    group.finish();
+
+    // The same run as a sweep job (in memory) and as `psearch run` writes
+    // it (in target/, on the same disk as the build).
+    let mut group = c.benchmark_group("fig3/run files (1201 rollouts)");
+    group.sample_size(10);
+    let loaded = config("correlated-updating.toml");
+    group.bench_function("sweep job (no files)", |b| {
+        b.iter(|| {
+            let mut l = loaded.experiment.build(&loaded.context).unwrap();
+            l.run(&mut ()).unwrap()
+        })
+    });
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-run");
+    for (label, sync) in [
+        ("psearch run, batched journal", SyncPolicy::BATCHED),
+        (
+            "psearch run, journal synced every rollout",
+            SyncPolicy::EveryRecord,
+        ),
+    ] {
+        group.bench_function(label, |b| {
+            b.iter(|| {
+                let l = loaded.experiment.build(&loaded.context).unwrap();
+                let opts = RunOptions {
+                    out: out.clone(),
+                    force: true,
+                    progress: false,
+                    sync: Some(sync),
+                };
+                run_experiment(&loaded, l, &opts).unwrap()
             })
         });
     }

@@ -25,15 +25,21 @@ use crate::run::{Reopened, create_run, holds_results, reopen, write_folder};
 /// DIR/next.json: what to execute next.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NextRollout {
+    /// The rollout to execute.
     pub index: usize,
+    /// Whether exploration was added (false for an evaluation of the mean).
     pub explored: bool,
+    /// Its parameters theta.
     pub theta: Vec<f64>,
+    /// Seconds between samples.
     pub dt: f64,
     /// Sample times, seconds.
     pub time: Vec<f64>,
     /// One row per sample, one value per dimension.
     pub positions: Vec<Vec<f64>>,
+    /// Desired velocities, one row per sample.
     pub velocities: Vec<Vec<f64>>,
+    /// Desired accelerations, one row per sample.
     pub accelerations: Vec<Vec<f64>>,
 }
 
@@ -43,19 +49,27 @@ pub struct NextRollout {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TellResult {
+    /// The rollout this result is for (the one asked last).
     pub index: usize,
     #[serde(default)]
+    /// Per-step rewards r_t >= 0.
     pub rewards: Option<Vec<f64>>,
     #[serde(default)]
+    /// Per-step ln r_t (`null` for a zero reward).
     pub log_rewards: Option<Vec<Option<f64>>>,
     #[serde(default)]
+    /// A raw measurement for the task to score (alone), or kept with the rewards.
     pub measurement: Option<serde_json::Value>,
     #[serde(default)]
+    /// Whether the rollout succeeded, where the task has a notion of it.
     pub success: Option<bool>,
 }
 
+/// What `ask` or `tell` leaves for the executor.
 pub enum Asked {
+    /// The next rollout to execute (also in DIR/next.json and next.csv).
     Next(NextRollout),
+    /// The run has ended; its summary.
     Finished(RunSummary),
 }
 

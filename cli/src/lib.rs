@@ -1,11 +1,24 @@
 //! psearch: episodic policy search for robot trajectory learning.
 //!
-//! This facade re-exports the parts, so a lab's own crate depends on one
-//! name, and holds what the `psearch` binary does: single runs, sweeps over
-//! configs and seeds, their files and plots.
+//! A movement is a Dynamic Movement Primitive learned from one
+//! demonstration; policy search improves it rollout by rollout from a
+//! reward. An experiment is a TOML file naming a policy, an explorer, an
+//! updater and a task ([`Experiment`]); [`Learner::run`] is the episodic
+//! loop, and [`cli::main`] is the whole `psearch` command line.
 //!
-//! Naming every component crate here also keeps their typetag
+//! - **Extend it**: [`guide`] shows a new explorer, updater, task, observer
+//!   and a lab binary with every subcommand, as tested examples.
+//! - The parts: [`policies`] (DMPs), [`explorers`] (the paper's eigen-Lambda
+//!   update and the baselines), [`updaters`] (PoWER, PI-squared), [`tasks`]
+//!   (trajectory fitting, ball-in-cup), [`adapters`] (the KUKA iiwa);
+//!   [`journal`] and [`files`] (a run's folder, resumable), [`run`],
+//!   [`sweep`], [`external`] (ask/tell) behind the command line.
+//!
+//! This facade re-exports the component crates, so a lab's crate depends on
+//! one name; naming each of them here also keeps their typetag
 //! registrations linked into whatever uses this crate.
+
+#![deny(missing_docs)]
 
 pub use psearch_adapters as adapters;
 pub use psearch_core::*;
@@ -14,17 +27,24 @@ pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
 
 pub mod cli;
+#[doc = include_str!("guide.md")]
+pub mod guide {}
 pub mod external;
 pub mod plot;
+#[allow(missing_docs)] // moving to psearch-tasks
 pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
+#[allow(missing_docs)] // moving to psearch-adapters
 pub mod virtual_camera;
 
-/// Forces the component crates' registrations into the final binary: the
-/// linker keeps an rlib's objects only when something in them is used.
-#[doc(hidden)]
+/// Keeps psearch's own components registered in the final binary: the
+/// linker keeps a library's typetag registrations only when something in it
+/// is used. [`cli::main`] calls it; a program of your own that only loads
+/// configs (and names nothing else of psearch's components) calls it once
+/// before [`Experiment::load`]. Returns a meaningless number (so the calls
+/// cannot be optimized away).
 pub fn link_components() -> usize {
     std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize

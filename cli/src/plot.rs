@@ -21,8 +21,11 @@ pub fn register_font() -> bool {
     })
 }
 
+/// One learning curve of a plot.
 pub struct Series<'a> {
+    /// Its legend entry.
     pub name: &'a str,
+    /// Mean, spread and range per rollout.
     pub curve: &'a [Spread],
 }
 

@@ -23,13 +23,18 @@ use crate::run::progress_bar;
 use crate::stats::{Spread, curve_spread, first_reaching, quantile, spread};
 use psearch_core::files::{create_dir, num, write_atomic};
 
+/// What `psearch sweep` runs and where it writes.
 pub struct SweepOptions {
+    /// Seeds 0..seeds-1 of every config.
     pub seeds: u64,
+    /// The sweep folder.
     pub out: PathBuf,
+    /// `--set KEY=VALUE` overrides applied to every config.
     pub overrides: Vec<String>,
     /// `KEY=[v1, v2, ...]`: every config runs at every point of the
     /// product of these value lists.
     pub grid: Vec<GridAxis>,
+    /// Draw a progress bar.
     pub progress: bool,
     /// Run only shard I of N (1-based): the jobs j = I-1, I-1+N, ... of the
     /// (config, seed) list in config-then-seed order.
@@ -37,8 +42,11 @@ pub struct SweepOptions {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// Shard `index` of `count` (1-based) of a sweep's (config, seed) jobs.
 pub struct Shard {
+    /// This shard, 1..=count.
     pub index: usize,
+    /// How many shards the sweep is split into.
     pub count: usize,
 }
 
@@ -61,7 +69,9 @@ impl std::str::FromStr for Shard {
 /// One `--grid KEY=[v1, v2, ...]`: a dotted config key and its values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridAxis {
+    /// The dotted config key, e.g. `explorer.beta_0`.
     pub key: String,
+    /// Its values, in order.
     pub values: Vec<toml::Value>,
 }
 
@@ -102,20 +112,26 @@ pub fn grid_label(v: &toml::Value) -> String {
 /// per `Manifest::grid_keys`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GridPoint {
+    /// The config's name (without the grid suffix).
     pub config: String,
+    /// The value of each grid key, as written in the row.
     pub values: Vec<String>,
 }
 
 /// What a sweep folder holds: which configs and seeds, and which shard.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
+    /// Every row's name, in order.
     pub names: Vec<String>,
+    /// Seeds per config.
     pub seeds: u64,
+    /// The shard this folder holds, if it is one.
     pub shard: Option<Shard>,
     /// For a grid sweep: the keys, and each name's grid point.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grid_keys: Vec<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    /// Each grid row's config and values, in the order of `names`.
     pub grid_points: Vec<GridPoint>,
 }
 
@@ -131,12 +147,16 @@ struct StoredRun {
 
 /// One config's results over its seeds.
 pub struct ConfigResult {
+    /// The row's name (`NAME` or `NAME@KEY=V`).
     pub name: String,
+    /// Each finished seed's record.
     pub runs: Vec<(u64, RunRecord)>,
+    /// Each failed seed's error.
     pub failures: Vec<(u64, Error)>,
 }
 
 impl ConfigResult {
+    /// Mean, spread and range of the returns per rollout, over seeds.
     pub fn curve(&self) -> Vec<Spread> {
         let returns: Vec<Vec<f64>> = self.runs.iter().map(|(_, r)| r.returns.clone()).collect();
         curve_spread(&returns)
@@ -185,10 +205,15 @@ impl ConfigResult {
 /// See [`ConfigResult::kinematics`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KinematicsSummary {
+    /// Share of executed rollouts at the robot's limits, over all seeds.
     pub limits_hit_rate: Option<f64>,
+    /// Peaks of the initial mean (the same for every seed).
     pub initial: Option<psearch_core::Kinematics>,
+    /// Median over seeds of the final mean's peak speed, m/s.
     pub final_peak_speed: Option<f64>,
+    /// Median over seeds of its peak acceleration, m/s^2.
     pub final_peak_acceleration: Option<f64>,
+    /// Largest final peak speed of any seed, m/s.
     pub final_peak_speed_max: Option<f64>,
 }
 
@@ -459,7 +484,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
     Ok(results)
 }
 
+/// summary.csv columns of every sweep.
 pub const SUMMARY_HEADER: &str = "name,seeds,final_mean,final_std,rollouts_to_0.9,rollouts_to_0.95";
+/// summary.csv columns of tasks with a success flag.
 pub const SUCCESS_HEADER: &str =
     "success_rate,rollouts_to_success_median,rollouts_to_success_q1,rollouts_to_success_q3";
 /// Columns for tasks that report the robot's limits (ball-in-cup, iiwa):

@@ -180,7 +180,9 @@ fn yes() -> bool {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Convergence {
+    /// Relative tolerance on the step |theta_{k+1} - theta_k|.
     pub tol: f64,
+    /// Consecutive still updates before the run stops.
     pub patience: usize,
 }
 
@@ -192,6 +194,7 @@ pub struct Experiment {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     #[serde(default)]
+    /// Seed of every random draw (rollout k draws from stream k).
     pub seed: u64,
     /// Rollout budget, evaluations of the mean included.
     pub rollouts: usize,
@@ -215,10 +218,15 @@ pub struct Experiment {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stop_after_successes: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// Stop once theta stops moving.
     pub convergence: Option<Convergence>,
+    /// `[policy]`.
     pub policy: Box<dyn PolicyConfig>,
+    /// `[explorer]`.
     pub explorer: Box<dyn ExplorerConfig>,
+    /// `[updater]`.
     pub updater: Box<dyn UpdaterConfig>,
+    /// `[task]`.
     pub task: Box<dyn TaskConfig>,
 }
 
@@ -226,9 +234,13 @@ pub struct Experiment {
 /// overrides), which is what a run writes out as its resolved config.
 #[derive(Debug)]
 pub struct LoadedExperiment {
+    /// The parsed experiment.
     pub experiment: Experiment,
+    /// The TOML table it was parsed from, overrides applied.
     pub table: toml::Table,
+    /// Where its relative paths resolve, and --yes / --dry-run.
     pub context: BuildOptions,
+    /// The file it was loaded from (empty when parsed from text).
     pub source: PathBuf,
 }
 

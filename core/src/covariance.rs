@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::{Error, Result};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The exploration covariance Sigma in eigen form: per dimension, orthonormal eigenvectors and eigenvalues Lambda (diagonal covariances have identity eigenvectors).
 pub struct Covariance {
     dims: usize,
     kernels: usize,
@@ -87,22 +88,27 @@ impl Covariance {
         Self::new(self.dims, self.kernels, self.psi.clone(), lambda)
     }
 
+    /// Degrees of freedom (blocks of Sigma).
     pub fn dims(&self) -> usize {
         self.dims
     }
 
+    /// Kernels per dimension (size of each block).
     pub fn kernels(&self) -> usize {
         self.kernels
     }
 
+    /// Size of Sigma: `dims * kernels`.
     pub fn n_params(&self) -> usize {
         self.dims * self.kernels
     }
 
+    /// Whether Sigma is diagonal (identity eigenvectors, no correlations).
     pub fn is_diagonal(&self) -> bool {
         self.psi.is_none()
     }
 
+    /// The eigenvalues Lambda, dimension-major (`lambda[d * kernels + i]`).
     pub fn lambda(&self) -> &DVector<f64> {
         &self.lambda
     }

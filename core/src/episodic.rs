@@ -15,16 +15,24 @@ use crate::{Error, Kinematics, Observer, Outcome, Result, Rollout, Trajectory, r
 /// The loop's own settings (validated once, in [`LoopSettings::validated`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LoopSettings {
+    /// Seed of every random draw.
     pub seed: u64,
+    /// Rollout budget, evaluations of the mean included.
     pub rollouts: usize,
+    /// n: best rollouts reused for the policy update.
     pub reuse_policy: usize,
+    /// m: best rollouts reused for the exploration update.
     pub reuse_exploration: usize,
     /// Rollouts sampled from the same mean and exploration before each
     /// update (executed in parallel when the task can be cloned).
     pub rollouts_per_update: usize,
+    /// Rollout 0 executes the initial mean without exploration.
     pub evaluate_initial: bool,
+    /// The last rollout executes the final mean without exploration.
     pub evaluate_final: bool,
+    /// Stop after this many consecutive successes.
     pub stop_after_successes: Option<usize>,
+    /// Stop once theta stops moving.
     pub convergence: Option<Convergence>,
 }
 
@@ -63,8 +71,11 @@ impl LoopSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StopReason {
+    /// The rollout budget was spent.
     Budget,
+    /// `stop_after_successes` consecutive successes.
     Success,
+    /// theta stopped moving (`convergence`).
     Converged,
 }
 
@@ -72,13 +83,19 @@ pub enum StopReason {
 /// (the random streams are a function of (seed, rollout index)).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LoopState {
+    /// The current mean theta_k.
     pub theta: DVector<f64>,
+    /// Every rollout so far, in order.
     pub rollouts: Vec<Rollout>,
     /// Indices into `rollouts`, best return first (ties: earlier first).
     pub ranking: Vec<usize>,
+    /// Updates of the mean so far.
     pub updates: usize,
+    /// Consecutive updates that left theta (nearly) still.
     pub still_updates: usize,
+    /// Consecutive successful rollouts up to now.
     pub consecutive_successes: usize,
+    /// Why the run ended, once it has.
     pub stopped: Option<StopReason>,
 }
 
@@ -96,9 +113,11 @@ impl LoopState {
 /// The next rollout to execute.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Proposal {
+    /// Its rollout index.
     pub index: usize,
     /// theta_k + eps (or theta_k for an evaluation of the mean).
     pub theta: DVector<f64>,
+    /// Whether exploration was added (false for an evaluation of the mean).
     pub explored: bool,
 }
 
@@ -109,7 +128,9 @@ pub struct RunRecord {
     pub returns: Vec<f64>,
     /// Success flag of each rollout, where the task has one.
     pub successes: Vec<Option<bool>>,
+    /// The mean theta at the end.
     pub final_theta: DVector<f64>,
+    /// Why the run ended (`None` if it has not).
     pub stop: Option<StopReason>,
     /// Rollout index at which the `stop_after_successes`-th consecutive
     /// success happened, if it did.
@@ -122,6 +143,7 @@ pub struct RunRecord {
     #[serde(default)]
     pub initial_kinematics: Option<Kinematics>,
     #[serde(default)]
+    /// Peaks of the commanded motion of the final mean.
     pub final_kinematics: Option<Kinematics>,
 }
 
@@ -148,6 +170,7 @@ pub struct Learner {
 }
 
 impl Learner {
+    /// The loop for these components, after checking that their sizes agree.
     pub fn new(
         settings: LoopSettings,
         policy: Box<dyn PolicyRepresentation>,
@@ -201,6 +224,7 @@ impl Learner {
         })
     }
 
+    /// The loop settings.
     pub fn settings(&self) -> &LoopSettings {
         &self.settings
     }
@@ -215,19 +239,24 @@ impl Learner {
         self.settings.seed = seed;
         Ok(())
     }
+    /// The loop state.
     pub fn state(&self) -> &LoopState {
         &self.state
     }
 
+    /// The current mean theta_k.
     pub fn theta(&self) -> &DVector<f64> {
         &self.state.theta
     }
+    /// Every rollout so far, in order.
     pub fn rollouts(&self) -> &[Rollout] {
         &self.state.rollouts
     }
+    /// The policy.
     pub fn policy(&self) -> &dyn PolicyRepresentation {
         self.policy.as_ref()
     }
+    /// The explorer (its current Sigma).
     pub fn explorer(&self) -> &dyn Explorer {
         self.explorer.as_ref()
     }
@@ -242,6 +271,7 @@ impl Learner {
         self.task.try_clone().is_some()
     }
 
+    /// Whether the run has ended.
     pub fn is_done(&self) -> bool {
         self.state.stopped.is_some()
     }

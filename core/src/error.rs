@@ -15,17 +15,30 @@ pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
 pub enum Error {
     /// A configuration value is invalid; `key` is its dotted path.
     #[error("{key}: {reason}")]
-    InvalidParameter { key: String, reason: String },
+    InvalidParameter {
+        /// The dotted key, e.g. `explorer.beta_0`.
+        key: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
     /// Two components disagree on a size.
     #[error("dimension mismatch in {what}: expected {expected}, got {got}")]
     Dimension {
+        /// What was being compared.
         what: String,
+        /// The size one side expects.
         expected: usize,
+        /// The size the other side has.
         got: usize,
     },
     /// A task reported a reward the updater cannot use.
     #[error("rollout {rollout}: {reason}")]
-    Reward { rollout: usize, reason: String },
+    Reward {
+        /// The rollout's index.
+        rollout: usize,
+        /// What is wrong with its rewards.
+        reason: String,
+    },
     /// A task could not execute a rollout.
     #[error("task: {0}")]
     Task(String),
@@ -34,7 +47,9 @@ pub enum Error {
     // (error chains would print it twice).
     #[error("{}: {cause}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system said.
         cause: std::io::Error,
     },
     /// A config file could not be parsed.

@@ -4,6 +4,8 @@
 //! The loop is one dynamic call per rollout per component; everything inside a
 //! rollout (integration, rewards, per-step sums) is concrete code.
 
+#![deny(missing_docs)]
+
 pub mod config;
 pub mod covariance;
 pub mod episodic;
@@ -14,7 +16,9 @@ pub mod linalg;
 pub mod observer;
 pub mod rollout;
 pub mod traits;
+/// Desired trajectories and the kinematics tasks report of them.
 pub mod trajectory;
+#[allow(missing_docs)] // documented in its own crate once it moves out of core
 pub mod updaters;
 
 pub use config::{
@@ -23,7 +27,7 @@ pub use config::{
 };
 pub use covariance::Covariance;
 pub use episodic::{Learner, LoopSettings, LoopState, Proposal, RunRecord, StopReason};
-pub use error::{BoxError, Error, Result};
+pub use error::{BoxError, Error, Result, check};
 pub use journal::{Journal, SyncPolicy};
 pub use observer::{Observer, on_rollout};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
@@ -33,6 +37,7 @@ pub use trajectory::{Kinematics, Trajectory};
 /// Re-exported so components and tests name the same versions.
 pub use nalgebra;
 pub use rand_chacha;
+pub use serde;
 pub use serde_json;
 pub use typetag;
 

@@ -20,12 +20,14 @@ pub enum Rewards {
 }
 
 impl Rewards {
+    /// Number of steps.
     pub fn len(&self) -> usize {
         match self {
             Rewards::Linear(v) | Rewards::Log(v) => v.len(),
         }
     }
 
+    /// No steps.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -123,6 +125,7 @@ pub struct Outcome {
 }
 
 impl Outcome {
+    /// An outcome with these rewards, no success flag and no measurement.
     pub fn new(rewards: Rewards) -> Self {
         Outcome {
             rewards,
@@ -137,7 +140,9 @@ impl Outcome {
 /// the rollout later costs no pass over its time steps.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RolloutStats {
+    /// Matrices, in the updater's own order.
     pub matrices: Vec<DMatrix<f64>>,
+    /// Vectors, in the updater's own order.
     pub vectors: Vec<DVector<f64>>,
 }
 
@@ -157,7 +162,9 @@ pub struct Rollout {
     pub log_q: Vec<f64>,
     /// log sum_t Q_t: the weight of this rollout in Eq. (6) and Eq. (8).
     pub log_sum_q: f64,
+    /// Whether the task counted it a success (tasks with a notion of it).
     pub success: Option<bool>,
+    /// The raw measurement the rewards came from.
     pub measurement: serde_json::Value,
     /// The exploration covariance Sigma_j this rollout was sampled with.
     pub covariance: Covariance,
@@ -203,6 +210,30 @@ impl Rollout {
             exploration: DVector::zeros(0),
             stats: RolloutStats::default(),
         })
+    }
+
+    /// A one-step rollout with return `ret` (a reward >= 0) at parameters
+    /// `theta`, sampled from a unit diagonal covariance: for testing an
+    /// updater or explorer without a task.
+    ///
+    /// ```
+    /// use psearch_core::Rollout;
+    /// use psearch_core::nalgebra::DVector;
+    /// let r = Rollout::from_return(3, DVector::from_vec(vec![0.5, -1.0]), 0.25).unwrap();
+    /// assert_eq!((r.index, r.ret()), (3, 0.25));
+    /// assert!(Rollout::from_return(0, DVector::zeros(2), f64::NAN).is_err());
+    /// ```
+    pub fn from_return(index: usize, theta: DVector<f64>, ret: f64) -> Result<Self> {
+        let n = theta.len();
+        let covariance = Covariance::diagonal(1, n, DVector::from_element(n, 1.0))?;
+        Rollout::new(
+            index,
+            theta,
+            true,
+            Outcome::new(Rewards::Linear(vec![ret])),
+            1,
+            covariance,
+        )
     }
 
     /// log of the return Q_0 (the sort key for reuse; exact even where the

@@ -7,13 +7,18 @@ use serde::{Deserialize, Serialize};
 /// reward `t`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
+    /// Seconds between samples.
     pub dt: f64,
+    /// Desired positions, one row per sample, one column per dimension.
     pub positions: DMatrix<f64>,
+    /// Desired velocities (same shape).
     pub velocities: DMatrix<f64>,
+    /// Desired accelerations (same shape).
     pub accelerations: DMatrix<f64>,
 }
 
 impl Trajectory {
+    /// A trajectory of `steps` samples of `dims` dimensions, all zero.
     pub fn zeros(steps: usize, dims: usize, dt: f64) -> Self {
         Trajectory {
             dt,
@@ -23,10 +28,12 @@ impl Trajectory {
         }
     }
 
+    /// Number of samples.
     pub fn steps(&self) -> usize {
         self.positions.nrows()
     }
 
+    /// Number of dimensions.
     pub fn dims(&self) -> usize {
         self.positions.ncols()
     }
@@ -53,7 +60,9 @@ pub fn nearest_sample(t: f64, steps: usize, dt: f64) -> usize {
 /// a Cartesian path).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Kinematics {
+    /// Peak commanded speed, m/s.
     pub peak_speed: f64,
+    /// Peak commanded acceleration, m/s^2.
     pub peak_acceleration: f64,
 }
 

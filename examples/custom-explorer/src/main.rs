@@ -6,19 +6,18 @@
 //! the scale settles where one rollout in five is a new best and shrinks
 //! once learning stalls. The scale stays within `clamp` x Sigma_0.
 //!
-//! ```sh
-//! cargo run -p custom-explorer --release -- [CONFIG] [--set KEY=VALUE]...
-//! ```
+//! The binary is psearch's whole command line with this explorer added:
 //!
-//! CONFIG defaults to `one-fifth.toml` beside this crate's Cargo.toml.
+//! ```sh
+//! cargo run -p custom-explorer --release -- run examples/custom-explorer/one-fifth.toml --out out/one-fifth
+//! cargo run -p custom-explorer --release -- sweep examples/custom-explorer/one-fifth.toml --seeds 20 --out out/one-fifth-sweep
+//! ```
 
-use psearch::BuildContext;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
-use psearch::error::check;
+use psearch::check;
 use psearch::nalgebra::DVector;
-use psearch::{AdaptContext, Covariance, Error, Experiment, Explorer, ExplorerConfig, Result};
+use psearch::{AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, Result};
 use serde::{Deserialize, Serialize};
 
 fn default_gain() -> f64 {
@@ -114,46 +113,8 @@ impl Explorer for OneFifth {
     }
 }
 
+// The explorer is defined in this binary crate, so its registration is
+// always linked; psearch's own components come with the library.
 fn main() -> ExitCode {
-    match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("custom-explorer: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
-}
-
-fn real_main() -> Result<()> {
-    let mut config = None;
-    let mut overrides = Vec::new();
-    let mut args = std::env::args().skip(1);
-    while let Some(a) = args.next() {
-        if a == "--set" {
-            let kv = args
-                .next()
-                .ok_or_else(|| Error::Config("--set needs KEY=VALUE".into()))?;
-            overrides.push(kv);
-        } else if config.is_none() {
-            config = Some(PathBuf::from(a));
-        } else {
-            return Err(Error::Config(format!("unexpected argument `{a}`")));
-        }
-    }
-    let config =
-        config.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("one-fifth.toml"));
-    // Only the public API: psearch's own components are registered through
-    // the facade, this crate's explorer by the typetag attribute above
-    // (tests/runs.rs fails if either registration were dropped).
-    let loaded = Experiment::load(&config, &overrides)?;
-    let mut learner = loaded.experiment.build(&loaded.context)?;
-    let record = learner.run(&mut ())?;
-    let first = record.returns.first().copied().unwrap_or(f64::NAN);
-    let last = record.returns.last().copied().unwrap_or(f64::NAN);
-    println!(
-        "{}: initial return {first:.5}, final return {last:.5} after {} rollouts",
-        loaded.name(),
-        record.returns.len()
-    );
-    Ok(())
+    psearch::cli::main()
 }

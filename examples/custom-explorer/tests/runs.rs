@@ -1,7 +1,8 @@
-//! CI builds and runs the example: the binary loads its TOML, where the
-//! crate's own `one-fifth` explorer sits beside psearch's components, and
-//! learns.
+//! CI builds and runs the example: a lab's binary whose `main` is
+//! `psearch::cli::main()` has every subcommand, with the crate's own
+//! `one-fifth` explorer beside psearch's components.
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn run(args: &[&str]) -> std::process::Output {
@@ -11,34 +12,93 @@ fn run(args: &[&str]) -> std::process::Output {
         .expect("the example binary runs")
 }
 
-#[test]
-fn the_example_runs_its_own_explorer_from_toml_and_learns() {
-    let out = run(&["--set", "rollouts=300"]);
-    let stdout = String::from_utf8_lossy(&out.stdout);
+fn config() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("one-fifth.toml")
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("custom-explorer-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn ok(out: &std::process::Output) {
     assert!(
         out.status.success(),
-        "{stdout}\n{}",
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    // "one-fifth: initial return 0.59180, final return 0.9xxxx after 300 rollouts"
-    let number = |key: &str| -> f64 {
-        let rest = &stdout[stdout.find(key).unwrap_or_else(|| panic!("{stdout}")) + key.len()..];
-        rest.trim_start()
-            .split([',', ' '])
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
-    };
-    assert!(stdout.contains("after 300 rollouts"), "{stdout}");
-    let (initial, last) = (number("initial return"), number("final return"));
-    assert!((initial - 0.59180).abs() < 5e-6, "{stdout}");
-    assert!(last > 0.9, "{stdout}");
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn the_example_runs_its_own_explorer_from_toml_and_learns() {
+    let dir = tmp("run");
+    let out = run(&[
+        "run",
+        &config(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "rollouts=300",
+    ]);
+    ok(&out);
+    let s = summary(&dir);
+    assert_eq!(s["rollouts"], 300);
+    let initial = s["initial_return"].as_f64().unwrap();
+    let last = s["final_return"].as_f64().unwrap();
+    // The initial mean's return on the Fig. 3 target (as experiments/fig3).
+    assert!((initial - 0.59180).abs() < 5e-6, "{s}");
+    assert!(last > 0.9, "{s}");
+}
+
+#[test]
+fn the_lab_binary_has_sweep_and_resume_with_its_own_explorer() {
+    let out_dir = tmp("sweep");
+    let out = run(&[
+        "sweep",
+        &config(),
+        "--seeds",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--set",
+        "rollouts=100",
+    ]);
+    ok(&out);
+    let table = std::fs::read_to_string(out_dir.join("summary.csv")).unwrap();
+    assert!(
+        table.lines().any(|l| l.starts_with("one-fifth,")),
+        "{table}"
+    );
+
+    // A finished run resumes to the same files (its journal replays through
+    // this binary's explorer).
+    let dir = tmp("resume");
+    ok(&run(&[
+        "run",
+        &config(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "rollouts=50",
+    ]));
+    let before = summary(&dir)["final_theta"].clone();
+    ok(&run(&["resume", dir.to_str().unwrap()]));
+    assert_eq!(summary(&dir)["final_theta"], before);
 }
 
 #[test]
 fn the_example_reports_bad_values_by_key() {
-    let out = run(&["--set", "explorer.gain=0.5"]);
+    let out = run(&["check", &config(), "--set", "explorer.gain=0.5"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("explorer.gain"), "{stderr}");
