@@ -297,3 +297,105 @@ fn a_batched_run_resumes_from_the_middle_of_a_batch() {
         assert_eq!(final_theta(&dir), final_theta(&full));
     }
 }
+
+#[test]
+fn a_complete_last_record_without_its_newline_is_kept() {
+    let reference = reference("no-newline");
+    let full = std::fs::read(reference.join("journal.jsonl")).unwrap();
+    let curve = read(&reference.join("curve.csv"));
+    let dir = tmp("no-newline");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+    // Cut the run short after a complete record, then drop that record's newline.
+    let newline_at: Vec<usize> = full
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b == b'\n')
+        .map(|(i, _)| i)
+        .collect();
+    let end = newline_at[newline_at.len() / 2];
+    std::fs::write(dir.join("journal.jsonl"), &full[..end]).unwrap();
+    let o = resume(&dir);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(read(&dir.join("curve.csv")), curve);
+    // Nothing journaled was dropped: the old bytes are a prefix, newline restored.
+    let after = std::fs::read(dir.join("journal.jsonl")).unwrap();
+    assert_eq!(&after[..=end], &full[..=end]);
+}
+
+#[test]
+fn a_refused_resume_changes_nothing_on_disk() {
+    let reference = reference("refused");
+    let full = read(&reference.join("journal.jsonl"));
+    let dir = tmp("refused");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(reference.join("config.toml"), dir.join("config.toml")).unwrap();
+    // An edited rollout in the middle, and a torn record at the end.
+    let lines: Vec<&str> = full.lines().collect();
+    let mut edited: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    let k = lines.len() / 2;
+    let v: serde_json::Value = serde_json::from_str(lines[k]).unwrap();
+    let mut v = v;
+    if v["kind"] == "rollout" {
+        v["theta"][0] = serde_json::json!(v["theta"][0].as_f64().unwrap() + 1.0);
+    } else {
+        v["theta"][0] = serde_json::json!(123.0);
+    }
+    edited[k] = v.to_string();
+    let text = edited.join("\n") + "\n{\"kind\":\"rollout\",\"ind";
+    std::fs::write(dir.join("journal.jsonl"), &text).unwrap();
+    let o = resume(&dir);
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("journal"), "{stderr}");
+    assert_eq!(
+        read(&dir.join("journal.jsonl")),
+        text,
+        "a refused resume touched the journal"
+    );
+    assert!(!dir.join("summary.json").exists());
+}
+
+#[test]
+fn a_run_started_with_a_bare_file_name_resumes_from_anywhere() {
+    // A config beside its demonstration, run from its own folder by bare name.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let work = tmp("bare-name");
+    std::fs::create_dir_all(&work).unwrap();
+    std::fs::copy(
+        root.join("experiments/ball-in-cup/demo.csv"),
+        work.join("demo.csv"),
+    )
+    .unwrap();
+    let config = read(&root.join("experiments/fig7/eigen-lambda-short.toml"))
+        .replace("../ball-in-cup/demo.csv", "demo.csv");
+    std::fs::write(work.join("cup.toml"), config).unwrap();
+    let o = bin()
+        .current_dir(&work)
+        .args(["run", "cup.toml", "--out", "run", "--set", "rollouts=6"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let theta = final_theta(&work.join("run"));
+    // Resume (and render --from) from another folder.
+    let o = bin()
+        .current_dir(std::env::temp_dir())
+        .args(["resume", work.join("run").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(final_theta(&work.join("run")), theta);
+    let o = bin()
+        .current_dir(std::env::temp_dir())
+        .args([
+            "render",
+            work.join("cup.toml").to_str().unwrap(),
+            "--from",
+            work.join("run").to_str().unwrap(),
+            "--out",
+            work.join("render").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -93,8 +93,9 @@ pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
     };
     let loaded = Experiment::parse(config, &[], options)?;
     let mut learner = loaded.experiment.build(&loaded.context)?;
-    journal::repair(dir, &contents)?;
     journal::replay(&mut learner, &contents.records, None)?;
+    // Only a journal that replayed is repaired: a refused one stays as it was.
+    journal::repair(dir, &contents)?;
     Ok(Reopened {
         name: name.clone(),
         learner,

@@ -268,7 +268,13 @@ impl Experiment {
     /// result. Errors name the file, the table or key, and the reason.
     pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedExperiment> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        // Absolute, so a run started as `psearch run config.toml` resolves its
+        // relative files from anywhere when it is resumed.
+        let parent = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let base_dir = std::path::absolute(parent).map_err(|e| Error::io(parent, e))?;
         let mut loaded = Self::parse(
             &text,
             overrides,
@@ -348,6 +354,7 @@ impl Experiment {
         self.policy.validate(&ctx).map_err(|e| e.within("policy"))?;
         // The others need the policy's sizes; building a policy has no effect.
         let policy = self.policy.build(&ctx).map_err(|e| e.within("policy"))?;
+        crate::episodic::check_sizes(&settings, policy.as_ref())?;
         let ctx = ctx.with_policy(policy.as_ref());
         self.explorer
             .validate(&ctx)

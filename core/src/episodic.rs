@@ -52,12 +52,17 @@ impl LoopSettings {
 
     /// Checks every setting (counts at least 1, tolerances positive).
     pub fn validated(self) -> Result<Self> {
-        crate::error::check::at_least("rollouts", self.rollouts, 1)?;
-        crate::error::check::at_least("reuse_policy", self.reuse_policy, 1)?;
-        crate::error::check::at_least("reuse_exploration", self.reuse_exploration, 1)?;
-        crate::error::check::at_least("rollouts_per_update", self.rollouts_per_update, 1)?;
+        use crate::limits::{MAX_ROLLOUTS, count};
+        count("rollouts", self.rollouts, MAX_ROLLOUTS)?;
+        count("reuse_policy", self.reuse_policy, MAX_ROLLOUTS)?;
+        count("reuse_exploration", self.reuse_exploration, MAX_ROLLOUTS)?;
+        count(
+            "rollouts_per_update",
+            self.rollouts_per_update,
+            MAX_ROLLOUTS,
+        )?;
         if let Some(n) = self.stop_after_successes {
-            crate::error::check::at_least("stop_after_successes", n, 1)?;
+            count("stop_after_successes", n, MAX_ROLLOUTS)?;
         }
         if let Some(c) = self.convergence {
             crate::error::check::positive("convergence.tol", c.tol)?;
@@ -65,6 +70,21 @@ impl LoopSettings {
         }
         Ok(self)
     }
+}
+
+/// Checks the sizes a run would allocate for this policy against
+/// [`crate::limits`], before anything is allocated.
+pub fn check_sizes(settings: &LoopSettings, policy: &dyn PolicyRepresentation) -> Result<()> {
+    use crate::limits::{MAX_DIMS, MAX_KERNELS, MAX_STEPS, count, run_memory};
+    count("policy dimensions", policy.dims(), MAX_DIMS)?;
+    count("policy kernels", policy.kernels(), MAX_KERNELS)?;
+    count("policy samples", policy.steps(), MAX_STEPS)?;
+    run_memory(
+        settings.rollouts,
+        policy.steps(),
+        policy.dims(),
+        policy.kernels(),
+    )
 }
 
 /// Why a run ended.
@@ -179,6 +199,7 @@ impl Learner {
         task: Box<dyn Task>,
     ) -> Result<Self> {
         let settings = settings.validated()?;
+        check_sizes(&settings, policy.as_ref())?;
         let n = policy.n_params();
         let cov = explorer.covariance();
         if cov.n_params() != n || cov.kernels() != policy.kernels() {

@@ -246,16 +246,32 @@ pub struct Contents {
     pub records: Vec<Record>,
     /// Bytes of a torn last record that [`read`] dropped (0 when intact).
     pub torn_bytes: usize,
+    /// The last record is complete but its line has no final newline
+    /// (an editor, or a crash between the record and its newline).
+    pub missing_newline: bool,
     /// Length of the journal's intact part.
     pub intact_len: u64,
 }
 
-/// Reads DIR/journal.jsonl. Only an unterminated last line is taken for a
-/// torn record; every other defect is an error naming the line.
+/// Reads DIR/journal.jsonl without changing it. Only an unterminated last
+/// line that does not parse is taken for a torn record (a record that
+/// parses is complete, final newline or not); every other defect is an
+/// error naming the line.
 pub fn read(dir: &Path) -> Result<Contents> {
     let path = dir.join(FILE);
     let text = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-    let intact = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let mut intact = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let mut missing_newline = false;
+    let tail = &text[intact..];
+    if !tail.is_empty()
+        && std::str::from_utf8(tail)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Record>(t).ok())
+            .is_some()
+    {
+        intact = text.len();
+        missing_newline = true;
+    }
     let torn_bytes = text.len() - intact;
     let body = std::str::from_utf8(&text[..intact])
         .map_err(|_| Error::Journal(format!("{}: not UTF-8 text", path.display())))?;
@@ -297,22 +313,32 @@ pub fn read(dir: &Path) -> Result<Contents> {
         header,
         records,
         torn_bytes,
+        missing_newline,
         intact_len: intact as u64,
     })
 }
 
-/// Drops a torn last record from the file itself.
+/// Makes the file what [`read`] read: drops a torn last record, ends a
+/// complete last record with its newline. Call it only once the records
+/// have been replayed and accepted, so a refused journal is left as it was.
 pub fn repair(dir: &Path, contents: &Contents) -> Result<()> {
-    if contents.torn_bytes == 0 {
+    if contents.torn_bytes == 0 && !contents.missing_newline {
         return Ok(());
     }
     let path = dir.join(FILE);
-    let f = OpenOptions::new()
+    let mut f = OpenOptions::new()
         .write(true)
         .open(&path)
         .map_err(|e| Error::io(&path, e))?;
     f.set_len(contents.intact_len)
-        .and_then(|_| f.sync_data())
+        .and_then(|_| {
+            if contents.missing_newline {
+                use std::io::Seek;
+                f.seek(std::io::SeekFrom::End(0))?;
+                f.write_all(b"\n")?;
+            }
+            f.sync_data()
+        })
         .map_err(|e| Error::io(&path, e))
 }
 

@@ -12,6 +12,7 @@ pub mod episodic;
 pub mod error;
 pub mod files;
 pub mod journal;
+pub mod limits;
 pub mod linalg;
 pub mod observer;
 pub mod rollout;
