@@ -457,3 +457,222 @@ fn a_malformed_grid_names_the_flag_and_the_problem() {
         "{e}"
     );
 }
+
+/// Every file under `dir` with its contents, to show a refused command changed nothing.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((p.clone(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn sweep_and_merge_refuse_to_replace_results_without_force() {
+    let cfg = fig3("uncorrelated-constant.toml");
+    let out = tmp("no-overwrite");
+    let o = psearch(&[
+        "sweep",
+        &cfg,
+        "--seeds",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "rollouts=20",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = snapshot(&out);
+    let o = psearch(&[
+        "sweep",
+        &cfg,
+        "--seeds",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "rollouts=20",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("already holds results") && stderr(&o).contains("--force"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(snapshot(&out), before, "a refused sweep changed its folder");
+
+    // --force replaces it whole: no seed-2 file is left beside a 2-seed manifest.
+    let o = psearch(&[
+        "sweep",
+        &cfg,
+        "--seeds",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "rollouts=20",
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let runs = out.join("runs/uncorrelated-constant");
+    assert!(runs.join("seed-1.json").exists());
+    assert!(!runs.join("seed-2.json").exists());
+
+    // merge into an input shard, or over a sweep, is refused and changes nothing.
+    let (a, b) = (tmp("shard-a"), tmp("shard-b"));
+    for (dir, shard) in [(&a, "1/2"), (&b, "2/2")] {
+        let o = psearch(&[
+            "sweep",
+            &cfg,
+            "--seeds",
+            "3",
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            "rollouts=20",
+            "--shard",
+            shard,
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let shard_a = snapshot(&a);
+    let o = psearch(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("one of the folders being merged"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(snapshot(&a), shard_a);
+    let before = snapshot(&out);
+    let o = psearch(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert_eq!(snapshot(&out), before);
+    let o = psearch(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(runs.join("seed-2.json").exists());
+}
+
+#[test]
+fn sizes_beyond_the_limits_are_refused_by_name_before_anything_is_allocated() {
+    let cfg = fig3("correlated-updating.toml");
+    for (set, key) in [
+        ("rollouts=1000000000000000000", "rollouts:"),
+        (
+            "rollouts_per_update=1000000000000000000",
+            "rollouts_per_update:",
+        ),
+        ("rollouts=9000000", "rollouts:"),
+    ] {
+        for cmd in ["check", "run"] {
+            let out = tmp("limits");
+            let mut args = vec![cmd, cfg.as_str(), "--set", set];
+            let out_s = out.to_string_lossy().into_owned();
+            if cmd == "run" {
+                args.extend(["--out", out_s.as_str()]);
+            }
+            let o = psearch(&args);
+            assert!(!o.status.success(), "{cmd} {set}");
+            let e = stderr(&o);
+            assert!(
+                e.contains(key) && !e.contains("panicked"),
+                "{cmd} {set}: {e}"
+            );
+            assert!(!out.exists(), "{cmd} {set}: a refused run made its folder");
+        }
+    }
+    let o = psearch(&[
+        "sweep",
+        &cfg,
+        "--seeds",
+        "1000000000000000000",
+        "--out",
+        tmp("many-seeds").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--seeds") && !stderr(&o).contains("panicked"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn flags_and_overrides_that_are_not_valid_say_so() {
+    let cfg = fig3("correlated-updating.toml");
+    let o = psearch(&["check", &cfg, "--set", "explorer.beta_0=[1,"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("--set explorer.beta_0=[1,") && e.contains("not valid TOML"),
+        "{e}"
+    );
+    assert!(
+        !e.contains("correlated-updating.toml"),
+        "the file is not to blame: {e}"
+    );
+
+    let out = tmp("big-seed");
+    let o = psearch(&[
+        "run",
+        &cfg,
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "18446744073709551615",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--seed") && stderr(&o).contains("9223372036854775807"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+    let o = psearch(&[
+        "run",
+        &cfg,
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "9223372036854775807",
+        "--set",
+        "rollouts=3",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let o = psearch(&["check", &cfg, "--set", "explorer.clamp=[0.1]"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("explorer.clamp: invalid length 1"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -86,11 +86,15 @@ fn bad_values_name_the_key() {
         assert!(e.starts_with("explorer.h:"), "{e}");
     }
     let e = build_err("type = \"pi2\"\ncost = \"log\"", ok_explorer);
-    assert!(e.contains("[updater]") && e.contains("log"), "{e}");
+    assert!(e.starts_with("updater.cost:") && e.contains("log"), "{e}");
+    assert!(!e.contains("linker"), "not an unknown component type: {e}");
     let e = build_err("type = \"pi2\"\nprojection = \"sampled\"", ok_explorer);
-    assert!(e.contains("[updater]") && e.contains("sampled"), "{e}");
+    assert!(
+        e.starts_with("updater.projection:") && e.contains("sampled"),
+        "{e}"
+    );
     let e = build_err("type = \"pi-bb\"\nprojection = \"none\"", ok_explorer);
-    assert!(e.contains("[updater]") && e.contains("projection"), "{e}");
+    assert!(e.starts_with("updater.projection: unknown field"), "{e}");
     for rate in ["0.0", "1.5", "-0.1", "nan"] {
         let e = build_err(
             UPDATERS[0],

@@ -88,7 +88,7 @@ fn unknown_keys_name_the_table_and_the_key() {
         &GOOD.replace("variance = 4000.0", "variance = 4000.0\nvarience = 1.0"),
         &[],
     );
-    assert!(e.contains("[explorer]") && e.contains("varience"), "{e}");
+    assert!(e.starts_with("explorer.varience: unknown field"), "{e}");
     let e = parse_err(&format!("rollout_budget = 3\n{GOOD}"), &[]);
     assert!(e.contains("rollout_budget"), "{e}");
 }
@@ -99,7 +99,10 @@ fn wrong_types_and_unknown_components_are_named() {
         &GOOD.replace("variance = 4000.0", "variance = \"big\""),
         &[],
     );
-    assert!(e.contains("[explorer]") && e.contains("string"), "{e}");
+    assert!(
+        e.starts_with("explorer.variance:") && e.contains("string"),
+        "{e}"
+    );
     let e = parse_err(&GOOD.replace("\"power\"", "\"powr\""), &[]);
     assert!(e.contains("[updater]") && e.contains("powr"), "{e}");
     let e = parse_err(&GOOD.replace("[task]\ntype = \"trajectory-fit\"", ""), &[]);
@@ -125,7 +128,7 @@ fn invalid_values_name_the_dotted_key() {
 #[test]
 fn overrides_are_validated_like_the_file() {
     let e = parse_err(GOOD, &["explorer.beta_0=500"]);
-    assert!(e.contains("[explorer]") && e.contains("beta_0"), "{e}");
+    assert!(e.starts_with("explorer.beta_0: unknown field"), "{e}");
     let e = parse_err(GOOD, &["nosuchtable.x=1"]);
     assert!(e.contains("nosuchtable"), "{e}");
     let l = Experiment::parse(

@@ -46,8 +46,8 @@ enum Command {
         config: PathBuf,
         #[arg(long)]
         out: PathBuf,
-        /// Overrides the config's seed.
-        #[arg(long)]
+        /// Overrides the config's seed (0 to 2^63 - 1: TOML integers are signed 64-bit).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
         seed: Option<u64>,
         /// Override a config value, e.g. --set explorer.beta_0=500 (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -124,6 +124,9 @@ enum Command {
         /// e.g. `--grid explorer.beta_0=[2e-7,2e-6,2e-5]`. One summary row per (config, point).
         #[arg(long = "grid", value_name = "KEY=[V,...]")]
         grid: Vec<crate::sweep::GridAxis>,
+        /// Replace a sweep already in DIR (its old files are removed first).
+        #[arg(long)]
+        force: bool,
     },
     /// Combine sweep folders (the shards of one sweep) into one sweep's tables and plot.
     Merge {
@@ -131,6 +134,9 @@ enum Command {
         dirs: Vec<PathBuf>,
         #[arg(long)]
         out: PathBuf,
+        /// Replace a sweep already in the output folder.
+        #[arg(long)]
+        force: bool,
     },
     /// The virtual KUKA iiwa: answers the KST protocol on a loopback port like the robot's
     /// server, and plays the camera. Serves one client, then exits when it sends `end`.
@@ -361,6 +367,7 @@ fn execute(cli: Cli) -> Result<()> {
             threads,
             shard,
             grid,
+            force,
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
@@ -377,6 +384,7 @@ fn execute(cli: Cli) -> Result<()> {
                     grid,
                     progress,
                     shard,
+                    force,
                 },
             )?;
             match shard {
@@ -420,8 +428,8 @@ fn execute(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Command::Merge { dirs, out } => {
-            let results = crate::sweep::merge(&dirs, &out)?;
+        Command::Merge { dirs, out, force } => {
+            let results = crate::sweep::merge(&dirs, &out, force)?;
             print!(
                 "{}",
                 std::fs::read_to_string(out.join("summary.csv")).unwrap_or_default()

@@ -39,6 +39,60 @@ pub struct SweepOptions {
     /// Run only shard I of N (1-based): the jobs j = I-1, I-1+N, ... of the
     /// (config, seed) list in config-then-seed order.
     pub shard: Option<Shard>,
+    /// Replace a sweep (or run) already in `out`.
+    pub force: bool,
+}
+
+/// Whether `dir` holds a sweep's or a run's results.
+pub fn holds_sweep(dir: &Path) -> bool {
+    ["sweep.json", "summary.csv", "runs"]
+        .iter()
+        .any(|f| dir.join(f).exists())
+        || crate::run::holds_results(dir)
+}
+
+/// Refuses to write a sweep into a folder that holds results, unless
+/// `force`; with `force`, removes the old sweep's files first so no stale
+/// seed is left beside the new tables.
+fn prepare_out(out: &Path, force: bool, command: &str) -> Result<()> {
+    if !holds_sweep(out) {
+        return create_dir(out);
+    }
+    if !force {
+        return Err(Error::Protocol(format!(
+            "{} already holds results; choose another --out, or pass --force to replace them (`psearch {command} ... --force`)",
+            out.display()
+        )));
+    }
+    if let Ok(text) = std::fs::read_to_string(out.join("sweep.json"))
+        && let Ok(old) = serde_json::from_str::<Manifest>(&text)
+    {
+        for name in &old.names {
+            remove(&out.join(name))?;
+        }
+    }
+    for f in [
+        "runs",
+        "sweep.json",
+        "summary.csv",
+        "comparison.svg",
+        "comparison.png",
+        "grid.svg",
+    ] {
+        remove(&out.join(f))?;
+    }
+    create_dir(out)
+}
+
+fn remove(path: &Path) -> Result<()> {
+    let r = if path.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else if path.exists() {
+        std::fs::remove_file(path)
+    } else {
+        Ok(())
+    };
+    r.map_err(|e| Error::io(path, e))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -336,11 +390,41 @@ pub fn run_all(
 /// `psearch sweep`: runs and writes everything; returns the results (the
 /// caller reports failures).
 pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResult>> {
-    if opts.seeds == 0 {
-        return Err(Error::param("--seeds", "must be at least 1"));
+    use psearch_core::limits::{MAX_SEEDS, MAX_SWEEP_JOBS};
+    if opts.seeds == 0 || opts.seeds > MAX_SEEDS {
+        return Err(Error::param(
+            "--seeds",
+            format!(
+                "must be in 1..={MAX_SEEDS} (see psearch_core::limits), got {}",
+                opts.seeds
+            ),
+        ));
+    }
+    let jobs = opts
+        .grid
+        .iter()
+        .try_fold(configs.len() as u64, |n, a| {
+            n.checked_mul(a.values.len() as u64)
+        })
+        .and_then(|n| n.checked_mul(opts.seeds))
+        .filter(|&n| n <= MAX_SWEEP_JOBS);
+    if jobs.is_none() {
+        return Err(Error::param(
+            "--seeds",
+            format!(
+                "{} configs x {} grid points x {} seeds is over psearch's limit of {MAX_SWEEP_JOBS} jobs (see psearch_core::limits)",
+                configs.len(),
+                opts.grid
+                    .iter()
+                    .map(|a| a.values.len().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" x "),
+                opts.seeds
+            ),
+        ));
     }
     let (loaded, grid_points) = load_grid(configs, &opts.overrides, &opts.grid)?;
-    create_dir(&opts.out)?;
+    prepare_out(&opts.out, opts.force, "sweep")?;
     let results = run_all(&loaded, opts.seeds, opts.shard, opts.progress);
     let manifest = Manifest {
         names: loaded.iter().map(LoadedExperiment::name).collect(),
@@ -398,7 +482,17 @@ fn write_runs(out: &Path, manifest: &Manifest, results: &[ConfigResult]) -> Resu
 /// `psearch merge`: combines sweep folders (the shards of one sweep) into
 /// the tables and plot a single-machine sweep writes. Every (config, seed)
 /// must be present exactly once.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Vec<ConfigResult>> {
+    let same = |a: &Path, b: &Path| match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if let Some(d) = dirs.iter().find(|d| same(d, out)) {
+        return Err(Error::Protocol(format!(
+            "--out {} is one of the folders being merged; merge into a new folder",
+            d.display()
+        )));
+    }
     let mut manifest: Option<Manifest> = None;
     let mut shards_seen = BTreeSet::new();
     for d in dirs {
@@ -474,7 +568,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<ConfigResult>> {
             }
         }
     }
-    create_dir(out)?;
+    prepare_out(out, force, "merge")?;
     let manifest = Manifest {
         shard: None,
         ..manifest

@@ -275,15 +275,15 @@ impl Experiment {
             _ => Path::new("."),
         };
         let base_dir = std::path::absolute(parent).map_err(|e| Error::io(parent, e))?;
-        let mut loaded = Self::parse(
+        let mut loaded = Self::parse_from(
             &text,
             overrides,
             BuildOptions {
                 base_dir,
                 ..Default::default()
             },
-        )
-        .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+            Some(path),
+        )?;
         loaded.source = path.to_path_buf();
         Ok(loaded)
     }
@@ -295,12 +295,26 @@ impl Experiment {
         overrides: &[String],
         context: BuildOptions,
     ) -> Result<LoadedExperiment> {
+        Self::parse_from(text, overrides, context, None)
+    }
+
+    /// Errors in the text name `file`; errors in an override name the override.
+    fn parse_from(
+        text: &str,
+        overrides: &[String],
+        context: BuildOptions,
+        file: Option<&Path>,
+    ) -> Result<LoadedExperiment> {
+        let in_file = |e: Error| match file {
+            Some(f) => Error::Config(format!("{}: {e}", f.display())),
+            None => e,
+        };
         let mut table: toml::Table =
-            toml::from_str(text).map_err(|e| Error::Config(e.to_string()))?;
+            toml::from_str(text).map_err(|e| in_file(Error::Config(e.to_string())))?;
         for o in overrides {
             apply_override(&mut table, o)?;
         }
-        let experiment = Self::from_table(&table)?;
+        let experiment = Self::from_table(&table).map_err(in_file)?;
         Ok(LoadedExperiment {
             experiment,
             table,
@@ -320,7 +334,16 @@ impl Experiment {
                     if !t.contains_key("type") {
                         return Err(Error::Config(format!("[{c}]: missing key `type`")));
                     }
-                    check_component(c, toml::Value::Table(t.clone()))?;
+                    // `type` first: typetag then reads the rest in place, so an
+                    // error inside the component can name its key.
+                    let mut ordered = toml::Table::new();
+                    ordered.insert("type".into(), t["type"].clone());
+                    ordered.extend(
+                        t.iter()
+                            .filter(|(k, _)| *k != "type")
+                            .map(|(k, v)| (k.clone(), v.clone())),
+                    );
+                    check_component(c, toml::Value::Table(ordered))?;
                 }
                 Some(_) => return Err(Error::Config(format!("`{c}` must be a table"))),
             }
@@ -396,32 +419,34 @@ the binary must use that crate, e.g. call a function of it in main, or the linke
 registration; see the psearch::cli docs)";
 
 fn check_component(name: &str, value: toml::Value) -> Result<()> {
-    let wrap = |e: toml::de::Error| {
-        let msg = e.to_string();
-        let mut msg = format!(
-            "[{name}]: {}",
-            msg.split_whitespace().collect::<Vec<_>>().join(" ")
-        );
-        if msg.contains("unknown variant") {
+    let wrap = |e: serde_path_to_error::Error<toml::de::Error>| {
+        let path = e.path().to_string();
+        let msg = e.into_inner().to_string();
+        let msg = msg.split_whitespace().collect::<Vec<_>>().join(" ");
+        // The dotted key where serde can tell it (inside a component's table).
+        let at_type = path.is_empty() || path == "?" || path == "type";
+        let mut msg = if at_type {
+            format!("[{name}]: {msg}")
+        } else {
+            format!("{name}.{path}: {msg}")
+        };
+        // An unknown component `type` (not an unknown value of one of its keys).
+        if at_type && msg.contains("unknown variant") {
             msg.push_str(UNKNOWN_TYPE_HINT);
         }
         Error::Config(msg)
     };
     match name {
-        "policy" => value
-            .try_into::<Box<dyn PolicyConfig>>()
+        "policy" => serde_path_to_error::deserialize::<_, Box<dyn PolicyConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        "explorer" => value
-            .try_into::<Box<dyn ExplorerConfig>>()
+        "explorer" => serde_path_to_error::deserialize::<_, Box<dyn ExplorerConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        "updater" => value
-            .try_into::<Box<dyn UpdaterConfig>>()
+        "updater" => serde_path_to_error::deserialize::<_, Box<dyn UpdaterConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        _ => value
-            .try_into::<Box<dyn TaskConfig>>()
+        _ => serde_path_to_error::deserialize::<_, Box<dyn TaskConfig>>(value)
             .map(drop)
             .map_err(wrap),
     }
@@ -441,7 +466,7 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
     if key.is_empty() || key.split('.').any(str::is_empty) {
         return Err(bad("empty key"));
     }
-    let value = parse_value(raw.trim());
+    let value = parse_value(raw.trim()).map_err(|why| bad(&why))?;
     let mut parts: Vec<&str> = key.split('.').collect();
     let last = parts.pop().expect("split yields at least one part");
     let mut cur = table;
@@ -462,13 +487,26 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
     Ok(())
 }
 
-fn parse_value(raw: &str) -> toml::Value {
+/// A `--set` value: TOML when it parses as TOML; plain text (a name, a
+/// path) as a string; an error when it was meant as TOML (it starts like an
+/// array, table, quoted string, number or boolean) but does not parse.
+fn parse_value(raw: &str) -> std::result::Result<toml::Value, String> {
     let doc = format!("v = {raw}");
     match toml::from_str::<toml::Table>(&doc) {
-        Ok(mut t) => t
+        Ok(mut t) => Ok(t
             .remove("v")
-            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
-        Err(_) => toml::Value::String(raw.to_string()),
+            .unwrap_or_else(|| toml::Value::String(raw.to_string()))),
+        Err(e) => {
+            let meant_as_toml = raw.starts_with(['[', '{', '"', '\'', '+', '-', '.'])
+                || raw.starts_with(|c: char| c.is_ascii_digit())
+                || ["true", "false", "inf", "nan"].contains(&raw);
+            if meant_as_toml {
+                let why = e.message().trim().to_string();
+                Err(format!("the value `{raw}` is not valid TOML ({why})"))
+            } else {
+                Ok(toml::Value::String(raw.to_string()))
+            }
+        }
     }
 }
 
@@ -500,5 +538,17 @@ mod tests {
         assert!(apply_override(&mut t, "seed").is_err());
         assert!(apply_override(&mut t, "seed.x=1").is_err());
         assert!(apply_override(&mut t, ".a=1").is_err());
+        // Meant as TOML but malformed: named, not taken as a string.
+        for v in ["[1,", "{a = 1", "\"open", "1e", "-", "1.2.3"] {
+            let e = apply_override(&mut t, &format!("seed={v}"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("--set seed={v}")) && e.contains("not valid TOML"),
+                "{e}"
+            );
+        }
+        apply_override(&mut t, "seed=some name").unwrap();
+        assert_eq!(t["seed"].as_str(), Some("some name"));
     }
 }

@@ -61,7 +61,8 @@ pub fn steps(duration: f64, dt: f64) -> Result<usize> {
         ));
     }
     let samples = (duration / dt).round() + 1.0;
-    if !(samples <= MAX_STEPS as f64) {
+    // Also catches NaN and infinity (a comparison with them is false).
+    if samples.is_nan() || samples > MAX_STEPS as f64 {
         return Err(Error::param(
             "dt",
             format!(
