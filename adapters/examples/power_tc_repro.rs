@@ -37,6 +37,7 @@ impl TaskConfig for AtTc {
 fn main() {
     std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
     std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+    std::hint::black_box(psearch_updaters::Power::new as fn(_) -> _);
     let idx: usize = std::env::args()
         .nth(1)
         .map(|s| s.parse().unwrap())

@@ -17,6 +17,7 @@ use psearch_core::{BuildOptions, PolicyConfig, PolicyRepresentation, TaskConfig,
 fn link() {
     std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
     std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+    std::hint::black_box(psearch_updaters::Power::new as fn(_) -> _);
 }
 
 fn experiments() -> PathBuf {

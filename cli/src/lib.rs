@@ -12,6 +12,7 @@ pub use psearch_core::*;
 pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
+pub use psearch_updaters as updaters;
 
 pub mod cli;
 pub mod external;
@@ -28,6 +29,7 @@ pub mod virtual_camera;
 pub fn link_components() -> usize {
     std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
         ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
+        ^ std::hint::black_box(updaters::Power::new as fn(_) -> _) as usize
         ^ std::hint::black_box(tasks::TrajectoryFit::new as fn(&_, usize, &_) -> _) as usize
         ^ adapters::link()
         ^ std::hint::black_box(tasks::ball_in_cup::BallInCup::new as fn(&_) -> _) as usize

@@ -15,7 +15,7 @@ pub mod observer;
 pub mod rollout;
 pub mod traits;
 pub mod trajectory;
-pub mod updaters;
+pub mod weighting;
 
 pub use config::{
     BuildContext, BuildOptions, Experiment, ExplorerConfig, LoadedExperiment, PolicyConfig,

@@ -27,7 +27,7 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
 use psearch_core::linalg::symmetric_eigen;
-use psearch_core::updaters::{CostMapping, pi_bb_weights};
+use psearch_core::weighting::{CostMapping, pi_bb_weights};
 use psearch_core::{
     AdaptContext, BuildContext, Covariance, Error, Explorer, ExplorerConfig, Result,
 };

@@ -11,6 +11,7 @@ use psearch_core::{Experiment, nalgebra::DVector};
 use psearch_explorers as _;
 use psearch_policies as _;
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
+use psearch_updaters as _;
 
 fn rollouts(c: &mut Criterion) {
     let path =

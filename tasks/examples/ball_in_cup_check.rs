@@ -8,6 +8,7 @@ use psearch_core::Experiment;
 use psearch_explorers as _;
 use psearch_policies as _;
 use psearch_tasks as _;
+use psearch_updaters as _;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args: Vec<String> = std::env::args().skip(1).collect();

@@ -8,6 +8,7 @@ use psearch_core::Experiment;
 use psearch_explorers as _;
 use psearch_policies as _;
 use psearch_tasks as _;
+use psearch_updaters as _;
 
 fn d_for(path: &str, weights: &[f64]) -> Result<(f64, bool), Box<dyn std::error::Error>> {
     let list: Vec<String> = weights.iter().map(|w| format!("{w:.6}")).collect();

@@ -7,6 +7,7 @@ use psearch_core::Experiment;
 use psearch_explorers as _;
 use psearch_policies as _;
 use psearch_tasks as _;
+use psearch_updaters as _;
 
 fn experiments() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments")

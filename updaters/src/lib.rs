@@ -3,7 +3,6 @@
 pub mod pi2;
 pub mod power;
 
-pub use pi2::{
-    CostMapping, Pi2, Pi2Config, PiBb, PiBbConfig, Projection, pi_bb_weights, probabilities,
-};
+pub use pi2::{Pi2, Pi2Config, PiBb, PiBbConfig, Projection};
 pub use power::{Power, PowerConfig, WeightForm};
+pub use psearch_core::weighting::{CostMapping, pi_bb_weights, probabilities};

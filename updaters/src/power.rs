@@ -21,10 +21,11 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BuildContext, UpdaterConfig};
-use crate::rollout::relative_weights;
-use crate::traits::{UpdateContext, Updater};
-use crate::{Covariance, Error, Result, Rollout, RolloutStats, linalg};
+use psearch_core::rollout::relative_weights;
+use psearch_core::{
+    BuildContext, Covariance, Error, Result, Rollout, RolloutStats, UpdateContext, Updater,
+    UpdaterConfig, linalg,
+};
 
 /// Which form of W_t to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -59,7 +60,7 @@ fn default_prior_weight() -> f64 {
 #[typetag::serde(name = "power")]
 impl UpdaterConfig for PowerConfig {
     fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
-        crate::error::check::non_negative("prior_weight", self.prior_weight)?;
+        psearch_core::error::check::non_negative("prior_weight", self.prior_weight)?;
         let mut p = Power::new(self.weights);
         p.prior_weight = self.prior_weight;
         Ok(Box::new(p))
