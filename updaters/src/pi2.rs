@@ -1,5 +1,6 @@
-//! PI-squared (Theodorou, Buchli, Schaal 2010) and its episodic black-box
-//! form PI-BB (Stulp and Sigaud), as policy updaters.
+//! `[updater] type = "pi2"`: PI-squared (Theodorou, Buchli, Schaal 2010)
+//! as a policy updater; its episodic black-box form PI-BB is
+//! [`crate::pi_bb`].
 //!
 //! Rewards become costs by a configurable mapping ([`CostMapping`]), per
 //! time step t and reused rollout k (eps_k = theta_k - theta, measured from
@@ -33,11 +34,6 @@
 //! `projection = "none"` drops M_t (delta_t = sum_k P_t,k eps_k), the form
 //! Stulp and Sigaud found to do as well in practice.
 //!
-//! PI-BB gives each rollout one weight from its total cost S_0,k (the same
-//! exponent and normalization) and sets theta' = sum_k P_k theta_k; its
-//! covariance adaptation belongs to the explorer that owns Sigma
-//! (`pi-bb-covariance` in psearch-explorers), which calls [`pi_bb_weights`].
-//!
 //! The control-cost term 0.5 (theta + M eps)^T R (theta + M eps) of the
 //! original S_t is not included: psearch tasks report rewards, and a task
 //! that wants to penalize the parameters can put that into its rewards.
@@ -48,15 +44,11 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use psearch_core::error::check;
-use psearch_core::weighting::{CostMapping, pi_bb_weights, probabilities};
+use psearch_core::weighting::{CostMapping, probabilities};
 use psearch_core::{
     BuildContext, Covariance, Error, Result, Rollout, RolloutStats, UpdateContext, Updater,
     UpdaterConfig,
 };
-
-fn default_h() -> f64 {
-    10.0
-}
 
 /// Whether PI-squared projects the exploration with M_t.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -74,7 +66,7 @@ pub enum Projection {
 #[serde(deny_unknown_fields)]
 pub struct Pi2Config {
     /// Sensitivity h of the exponent (10).
-    #[serde(default = "default_h")]
+    #[serde(default = "crate::default_h")]
     pub h: f64,
     /// `"neg-log"` (default) or `"negated"`.
     #[serde(default)]
@@ -87,7 +79,7 @@ pub struct Pi2Config {
 impl Default for Pi2Config {
     fn default() -> Self {
         Pi2Config {
-            h: default_h(),
+            h: crate::default_h(),
             cost: CostMapping::default(),
             projection: Projection::default(),
         }
@@ -98,71 +90,6 @@ impl Default for Pi2Config {
 impl UpdaterConfig for Pi2Config {
     fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
         Ok(Box::new(Pi2::new(self.h, self.cost, self.projection)?))
-    }
-}
-
-/// `[updater] type = "pi-bb"`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PiBbConfig {
-    #[serde(default = "default_h")]
-    pub h: f64,
-    #[serde(default)]
-    pub cost: CostMapping,
-}
-
-impl Default for PiBbConfig {
-    fn default() -> Self {
-        PiBbConfig {
-            h: default_h(),
-            cost: CostMapping::default(),
-        }
-    }
-}
-
-#[typetag::serde(name = "pi-bb")]
-impl UpdaterConfig for PiBbConfig {
-    fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
-        Ok(Box::new(PiBb::new(self.h, self.cost)?))
-    }
-}
-
-/// PI-BB: theta' = sum_k P_k theta_k.
-#[derive(Debug, Clone)]
-pub struct PiBb {
-    h: f64,
-    cost: CostMapping,
-}
-
-impl PiBb {
-    /// `h` must be a positive finite number (the error names `h`).
-    pub fn new(h: f64, cost: CostMapping) -> Result<Self> {
-        check::positive("h", h)?;
-        Ok(PiBb { h, cost })
-    }
-}
-
-impl Updater for PiBb {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<DVector<f64>> {
-        let n = ctx.theta.len();
-        if let Some(r) = ctx.reused.iter().find(|r| r.theta.len() != n) {
-            return Err(Error::Dimension {
-                what: format!("PI-BB: theta of rollout {}", r.index),
-                expected: n,
-                got: r.theta.len(),
-            });
-        }
-        if ctx.reused.is_empty() {
-            return Ok(ctx.theta.clone());
-        }
-        let p = pi_bb_weights(ctx.reused, self.h, self.cost);
-        let mut next = DVector::zeros(n);
-        for (r, &w) in ctx.reused.iter().zip(&p) {
-            if w > 0.0 {
-                next.axpy(w, &r.theta, 1.0);
-            }
-        }
-        Ok(next)
     }
 }
 
@@ -437,7 +364,6 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(e.starts_with("h:"), "{e}");
-            assert!(PiBb::new(h, CostMapping::Negated).is_err());
         }
     }
 }

@@ -1,4 +1,4 @@
-//! PoWER, the paper's Eq. (4):
+//! `[updater] type = "power"`: PoWER, the paper's Eq. (4):
 //!
 //!   theta' = theta + E{ sum_t W_t Q_t }^-1 E{ sum_t W_t eps Q_t },
 //!   W_t = phi(t) phi(t)^T / (phi(t)^T Sigma_j phi(t)),
@@ -45,6 +45,7 @@ pub enum WeightForm {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PowerConfig {
+    /// Which W_t: `"auto"` (default), `"full"` or `"diagonal"`.
     #[serde(default)]
     pub weights: WeightForm,
     /// kappa: weight of the search distribution N(theta, Sigma) as a prior
@@ -67,9 +68,15 @@ impl UpdaterConfig for PowerConfig {
     }
 }
 
+/// The live PoWER updater: per-rollout Gram statistics in `prepare`, the
+/// G-weighted mean (or, with a prior, its MAP step) in `update`.
 #[derive(Debug, Clone)]
 pub struct Power {
+    /// Which form of W_t the statistics and the update use.
     pub form: WeightForm,
+    /// kappa, the weight of the prior N(theta, Sigma / kappa) on the new
+    /// mean (full W_t only); 0, a negative value or NaN means no prior,
+    /// Eq. (4) as written.
     pub prior_weight: f64,
     /// Scratch for the weighted basis (steps x kernels), reused across rollouts.
     scratch: DMatrix<f64>,
@@ -88,6 +95,8 @@ struct Projections {
 }
 
 impl Power {
+    /// PoWER with the given W_t and no prior (kappa = 0, Eq. (4) as
+    /// written; the `power` config's default is kappa = 1).
     pub fn new(form: WeightForm) -> Self {
         Power {
             form,
