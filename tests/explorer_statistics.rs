@@ -10,8 +10,8 @@ use psearch::{BuildContext, LoopSettings};
 use std::path::Path;
 
 use psearch::explorers::{
-    Correlated, DiagonalAdaptive, DiagonalConstant, EigenLambda, Schedule, second_difference,
-    smoothness_metric,
+    CorrelatedConfig, DiagonalAdaptiveConfig, DiagonalConstantConfig, EigenLambdaConfig, Schedule,
+    second_difference, smoothness_metric,
 };
 use psearch::nalgebra::{DMatrix, DVector};
 use psearch::policies::{Ijspeert, IjspeertConfig};
@@ -90,14 +90,14 @@ fn correlated_noise_has_far_less_squared_acceleration() {
     let (k, beta) = (10, 3000.0);
     let policy = ijspeert(1, k);
     let r_inv = r(k).try_inverse().unwrap();
-    let corr = Correlated {
+    let corr = CorrelatedConfig {
         beta_0: beta,
         schedule: Schedule::Constant,
     }
     .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
-    let diag = DiagonalConstant {
+    let diag = DiagonalConstantConfig {
         variance,
         variances: None,
     }
@@ -190,14 +190,14 @@ fn correlated_noise_makes_smoother_primitive_trajectories() {
     let (k, beta) = (10, 3000.0);
     let policy = ijspeert(1, k);
     let r_inv = r(k).try_inverse().unwrap();
-    let corr = Correlated {
+    let corr = CorrelatedConfig {
         beta_0: beta,
         schedule: Schedule::Constant,
     }
     .build(&BuildContext::standalone().with_policy(&policy))
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
-    let diag = DiagonalConstant {
+    let diag = DiagonalConstantConfig {
         variance,
         variances: None,
     }
@@ -438,14 +438,14 @@ fn sampled_eps_have_the_configured_covariance() {
     let per_param: Vec<f64> = (0..12).map(|i| 10.0 + 300.0 * i as f64).collect();
     cases.push((
         "diagonal-constant, 2 x 6, per-parameter".into(),
-        DiagonalConstant {
+        DiagonalConstantConfig {
             variance: 1.0,
             variances: Some(per_param.clone()),
         }
         .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
         .unwrap(),
     ));
-    let mut tanh = Correlated {
+    let mut tanh = CorrelatedConfig {
         beta_0: 3000.0,
         schedule: Schedule::Tanh {
             center: 60.0,
@@ -461,7 +461,7 @@ fn sampled_eps_have_the_configured_covariance() {
     })
     .unwrap();
     cases.push(("correlated tanh at k = 75, 2 x 6".into(), tanh));
-    let eig = EigenLambda {
+    let eig = EigenLambdaConfig {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
         noise: Default::default(),
@@ -470,7 +470,7 @@ fn sampled_eps_have_the_configured_covariance() {
     .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
     .unwrap();
     cases.push(("eigen-lambda adapted, 2 x 6".into(), adapted(eig, 3)));
-    let da = DiagonalAdaptive {
+    let da = DiagonalAdaptiveConfig {
         variance: 1.0,
         variances: Some(per_param),
         clamp: [0.1, 10.0],
@@ -478,7 +478,7 @@ fn sampled_eps_have_the_configured_covariance() {
     .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
     .unwrap();
     cases.push(("diagonal-adaptive adapted, 2 x 6".into(), adapted(da, 3)));
-    let eig = EigenLambda {
+    let eig = EigenLambdaConfig {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
         noise: Default::default(),
@@ -497,7 +497,7 @@ fn sampled_eps_have_the_configured_covariance() {
     // The adapted explorers really did move away from a multiple of Sigma_0.
     let moved = &cases[cases.len() - 1].1;
     let l = moved.covariance().lambda();
-    let l0 = EigenLambda {
+    let l0 = EigenLambdaConfig {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
         noise: Default::default(),
@@ -529,7 +529,8 @@ fn covariance_sample_matches_psi_lambda_psi_t() {
         Covariance::eigen(1, k, std::sync::Arc::new(vec![psi.clone()]), lambda.clone()).unwrap();
     let want = &psi * DMatrix::from_diagonal(&lambda) * psi.transpose();
     assert!((cov.dense() - &want).amax() <= 1e-12 * want.amax());
-    let explorer = psearch::explorers::EigenExplorer::new(cov, psearch::explorers::Rule::Constant);
+    let explorer =
+        psearch::explorers::EigenExplorer::new(cov, psearch::explorers::Rule::Constant).unwrap();
     check_covariance("hand-made eigen form", &explorer, 20_000);
 }
 

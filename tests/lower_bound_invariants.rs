@@ -20,7 +20,7 @@ use std::sync::Arc;
 
 use proptest::prelude::*;
 use psearch::explorers::{
-    Correlated, DiagonalAdaptive, EigenLambda, Schedule, lower_bound_eigenvalues,
+    CorrelatedConfig, DiagonalAdaptiveConfig, EigenLambdaConfig, Schedule, lower_bound_eigenvalues,
 };
 use psearch::nalgebra::{DMatrix, DVector};
 use psearch::policies::{Ijspeert, IjspeertConfig};
@@ -542,7 +542,7 @@ proptest! {
 fn closed_form_and_lower_bound_on_the_benchmark_basis() {
     let policy = ijspeert(1, 10);
     let k = 10;
-    let explorer = EigenLambda {
+    let explorer = EigenLambdaConfig {
         beta_0: 2000.0,
         clamp: [0.1, 300.0],
         noise: Default::default(),
@@ -797,10 +797,10 @@ proptest! {
         let policy = ijspeert(dims, k);
         let clamp = [clamp.0, clamp.1];
         let mut explorer: Box<dyn Explorer> = if eigen {
-            EigenLambda { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
+            EigenLambdaConfig { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         } else {
             let variances = per_parameter.map(|v| v[..dims * k].to_vec());
-            DiagonalAdaptive { variance, variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
+            DiagonalAdaptiveConfig { variance, variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         };
         let initial = explorer.covariance().clone();
         check_eigen_form(&initial)?;
@@ -918,7 +918,7 @@ fn correlated_explorer_is_beta_k_r_inverse() {
             Schedule::Hyperbolic { c: 50.0 },
         ];
         for schedule in &schedules {
-            let cfg: Box<dyn ExplorerConfig> = Box::new(Correlated {
+            let cfg: Box<dyn ExplorerConfig> = Box::new(CorrelatedConfig {
                 beta_0,
                 schedule: *schedule,
             });

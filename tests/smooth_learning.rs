@@ -301,7 +301,7 @@ proptest! {
 #[test]
 fn success_rule_scales_sigma_by_gain_to_the_fourth_or_one_over_gain() {
     use psearch::ExplorerConfig;
-    use psearch::explorers::{EigenLambda, StepSize};
+    use psearch::explorers::{EigenLambdaConfig, StepSize};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("experiments/fig3/correlated-constant.toml");
     let loaded = Experiment::load(&path, &[]).unwrap();
@@ -309,7 +309,7 @@ fn success_rule_scales_sigma_by_gain_to_the_fourth_or_one_over_gain() {
         .experiment
         .build_policy(&BuildOptions::default())
         .unwrap();
-    let cfg = EigenLambda {
+    let cfg = EigenLambdaConfig {
         beta_0: 1.0,
         clamp: [1e-6, 1e6],
         noise: Noise::Sampled,

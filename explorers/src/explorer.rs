@@ -86,7 +86,10 @@ pub enum Noise {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum StepSize {
+    /// `{ type = "success-rule", gain = 1.2 }`.
     SuccessRule {
+        /// The scale is divided by gain after a failure and multiplied by
+        /// gain^4 after a success (> 1, default 1.2).
         #[serde(default = "d_gain")]
         gain: f64,
     },
@@ -122,13 +125,19 @@ pub enum Schedule {
     /// beta_k = beta_0 (1 - tanh((k - center) / width)) / 2 (the paper's
     /// baseline: center 60, width 30).
     Tanh {
+        /// The rollout count where beta_k = beta_0 / 2 (default 60).
         #[serde(default = "d_center")]
         center: f64,
+        /// beta_k falls from 0.88 beta_0 to 0.12 beta_0 between center -
+        /// width and center + width (> 0, default 30).
         #[serde(default = "d_width")]
         width: f64,
     },
     /// beta_k = beta_0 c / (c + k).
-    Hyperbolic { c: f64 },
+    Hyperbolic {
+        /// The rollout count where beta_k = beta_0 / 2 (> 0).
+        c: f64,
+    },
 }
 
 fn d_center() -> f64 {
@@ -161,27 +170,55 @@ impl Schedule {
     }
 }
 
-/// How Lambda changes after each update.
+/// How Lambda changes after each update (Psi never changes).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Rule {
+    /// Lambda stays Lambda_0 (`diagonal-constant`, `correlated` with a
+    /// constant schedule).
     Constant,
-    /// Lambda_k = beta_0 schedule(k) Lambda_R.
+    /// Lambda_k = schedule(k) Lambda_0, k the rollouts so far (`correlated`:
+    /// Sigma_k = beta_k R^-1).
     Scheduled(Schedule),
-    /// Eq. (6)/(8), clamped to [low, high] x the initial eigenvalues.
+    /// Eq. (6)/(8), clamped to [low, high] x the initial eigenvalues
+    /// (`diagonal-adaptive`, `eigen-lambda`).
     LowerBound {
+        /// [low, high], relative to each initial eigenvalue (0 < low <= high).
         clamp: [f64; 2],
+        /// Which eps_j Eq. (8) averages.
         noise: Noise,
+        /// An optional rule for the overall scale of Sigma.
         step_size: Option<StepSize>,
     },
 }
 
-/// The one runtime explorer behind every shipped config.
+impl Rule {
+    /// The checks the configs make, with the same keys: `clamp`,
+    /// `schedule.*`, `step_size.gain`.
+    fn validate(&self) -> Result<()> {
+        match self {
+            Rule::Constant => Ok(()),
+            Rule::Scheduled(s) => s.validate(),
+            Rule::LowerBound {
+                clamp, step_size, ..
+            } => {
+                check::clamp_range("clamp", *clamp)?;
+                match step_size {
+                    Some(s) => s.validate(),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+}
+
+/// The one runtime explorer behind every shipped config but
+/// `pi-bb-covariance`: Sigma in eigen form, whose Lambda follows a [`Rule`].
 #[derive(Debug, Clone)]
 pub struct EigenExplorer {
     /// Sigma_0 (schedules scale it; clamps are relative to it).
-    pub initial: Covariance,
-    pub current: Covariance,
-    pub rule: Rule,
+    initial: Covariance,
+    current: Covariance,
+    rule: Rule,
     /// The step-size factor of [`StepSize`] (1 without one).
     scale: f64,
     /// The factor each rollout so far was sampled with, by index.
@@ -189,14 +226,28 @@ pub struct EigenExplorer {
 }
 
 impl EigenExplorer {
-    pub fn new(initial: Covariance, rule: Rule) -> Self {
-        EigenExplorer {
+    /// Starts at Sigma_0 = `initial` and changes Lambda by `rule`. The
+    /// rule is checked as a config's would be (errors name `clamp`,
+    /// `schedule.width`, `schedule.c`, `schedule.center`, `step_size.gain`).
+    pub fn new(initial: Covariance, rule: Rule) -> Result<Self> {
+        rule.validate()?;
+        Ok(EigenExplorer {
             current: initial.clone(),
             initial,
             rule,
             scale: 1.0,
             sampled_scale: Vec::new(),
-        }
+        })
+    }
+
+    /// Sigma_0, which schedules scale and clamps are relative to.
+    pub fn initial(&self) -> &Covariance {
+        &self.initial
+    }
+
+    /// How Lambda changes after each update.
+    pub fn rule(&self) -> &Rule {
+        &self.rule
     }
 }
 
@@ -299,7 +350,8 @@ fn diagonal_start(
 /// `type = "diagonal-constant"`: Sigma = diag(variance), never updated.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct DiagonalConstant {
+pub struct DiagonalConstantConfig {
+    /// The variance of every parameter (> 0), unless `variances` is given.
     pub variance: f64,
     /// Per-parameter variances (dimension-major), overriding `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -307,19 +359,21 @@ pub struct DiagonalConstant {
 }
 
 #[typetag::serde(name = "diagonal-constant")]
-impl ExplorerConfig for DiagonalConstant {
+impl ExplorerConfig for DiagonalConstantConfig {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
         let policy = ctx.policy()?;
         let cov = diagonal_start(self.variance, &self.variances, policy)?;
-        Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)))
+        Ok(Box::new(EigenExplorer::new(cov, Rule::Constant)?))
     }
 }
 
 /// `type = "diagonal-adaptive"`: Sigma diagonal, updated by Eq. (6).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct DiagonalAdaptive {
+pub struct DiagonalAdaptiveConfig {
+    /// The initial variance of every parameter (> 0), unless `variances` is given.
     pub variance: f64,
+    /// Per-parameter initial variances (dimension-major), overriding `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variances: Option<Vec<f64>>,
     /// Each variance stays within [low, high] x its initial value.
@@ -328,7 +382,7 @@ pub struct DiagonalAdaptive {
 }
 
 #[typetag::serde(name = "diagonal-adaptive")]
-impl ExplorerConfig for DiagonalAdaptive {
+impl ExplorerConfig for DiagonalAdaptiveConfig {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
         let policy = ctx.policy()?;
         let clamp = check::clamp_range("clamp", self.clamp)?;
@@ -340,7 +394,7 @@ impl ExplorerConfig for DiagonalAdaptive {
                 noise: Noise::FromMean,
                 step_size: None,
             },
-        )))
+        )?))
     }
 }
 
@@ -348,7 +402,10 @@ impl ExplorerConfig for DiagonalAdaptive {
 /// Lambda = beta / eigenvalues of R (R = A2^T A2, the smoothness metric).
 /// The starting Sigma of `correlated` and `eigen-lambda`, for explorers of
 /// your own.
+///
+/// `beta` must be a positive finite number (the error names `beta_0`).
 pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
+    check::positive("beta_0", beta)?;
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {
@@ -369,14 +426,16 @@ pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<
 /// `type = "correlated"`: Sigma_k = beta_k R^-1 with a schedule for beta_k.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Correlated {
+pub struct CorrelatedConfig {
+    /// beta_0 > 0: Sigma_0 = beta_0 R^-1.
     pub beta_0: f64,
+    /// How beta_k follows the rollouts done (default: constant).
     #[serde(default)]
     pub schedule: Schedule,
 }
 
 #[typetag::serde(name = "correlated")]
-impl ExplorerConfig for Correlated {
+impl ExplorerConfig for CorrelatedConfig {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
         let policy = ctx.policy()?;
         check::positive("beta_0", self.beta_0)?;
@@ -386,7 +445,7 @@ impl ExplorerConfig for Correlated {
             Schedule::Constant => Rule::Constant,
             s => Rule::Scheduled(s),
         };
-        Ok(Box::new(EigenExplorer::new(cov, rule)))
+        Ok(Box::new(EigenExplorer::new(cov, rule)?))
     }
 }
 
@@ -394,7 +453,8 @@ impl ExplorerConfig for Correlated {
 /// Psi Lambda Psi^T, then Lambda follows Eq. (8) after every update.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct EigenLambda {
+pub struct EigenLambdaConfig {
+    /// beta_0 > 0 (default 1): Sigma_0 = beta_0 R^-1.
     #[serde(default = "one")]
     pub beta_0: f64,
     /// Each eigenvalue stays within [low, high] x its initial value.
@@ -413,7 +473,7 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
 }
 
 #[typetag::serde(name = "eigen-lambda")]
-impl ExplorerConfig for EigenLambda {
+impl ExplorerConfig for EigenLambdaConfig {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
         let policy = ctx.policy()?;
         check::positive("beta_0", self.beta_0)?;
@@ -429,6 +489,6 @@ impl ExplorerConfig for EigenLambda {
                 noise: self.noise,
                 step_size: self.step_size,
             },
-        )))
+        )?))
     }
 }

@@ -14,14 +14,22 @@
 //!
 //! Eq. (6) is Eq. (8) with Psi = I, so both are one function,
 //! [`lower_bound_eigenvalues`].
+//!
+//! Each `type` is a config struct named after it (`EigenLambdaConfig` for
+//! `eigen-lambda`) whose `build()` validates it and returns the live
+//! explorer: [`EigenExplorer`] with a [`Rule`] for the first four,
+//! [`PiBbCovariance`] for the last.
+
+#![deny(missing_docs)]
 
 mod explorer;
 pub mod pi_bb;
 pub mod smoothness;
 
 pub use explorer::{
-    Correlated, DiagonalAdaptive, DiagonalConstant, EigenExplorer, EigenLambda, Noise, Rule,
-    Schedule, StepSize, lower_bound_eigenvalues, lower_bound_eigenvalues_with, scaled_r_inverse,
+    CorrelatedConfig, DiagonalAdaptiveConfig, DiagonalConstantConfig, EigenExplorer,
+    EigenLambdaConfig, Noise, Rule, Schedule, StepSize, lower_bound_eigenvalues,
+    lower_bound_eigenvalues_with, scaled_r_inverse,
 };
 pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};
 pub use smoothness::{second_difference, smoothness_metric};
