@@ -1,8 +1,10 @@
 //! The `psearch` binary end to end: files, reproducibility, thread-count
 //! independence, and failures that exit non-zero without losing work.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
+
+use psearch_test_support::{experiment, fig3, read, stderr, temp_dir};
 
 fn psearch(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_psearch"))
@@ -11,26 +13,8 @@ fn psearch(args: &[&str]) -> Output {
         .expect("the binary runs")
 }
 
-fn fig3(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3")
-        .join(name)
-        .to_string_lossy()
-        .into_owned()
-}
-
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("psearch-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    temp_dir("cli", name)
 }
 
 #[test]
@@ -364,7 +348,7 @@ fn a_sweep_merged_from_3_shards_equals_the_unsharded_sweep() {
 
 #[test]
 fn a_grid_sweep_has_a_row_per_point_with_its_value_and_limits_and_merges_from_shards() {
-    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig7/eigen-lambda-far.toml");
+    let cfg = experiment("fig7/eigen-lambda-far.toml");
     let cfg = cfg.to_str().unwrap();
     let common = [
         "--seeds",

@@ -5,6 +5,7 @@ use psearch::{BuildContext, LoopSettings};
 use std::path::{Path, PathBuf};
 
 use psearch::{BuildOptions, Experiment};
+use psearch_test_support::workspace;
 
 fn shipped_configs(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
@@ -21,10 +22,7 @@ fn shipped_configs(dir: &Path, out: &mut Vec<PathBuf>) {
 fn every_shipped_config_loads_and_builds() {
     psearch::link_components();
     let mut configs = Vec::new();
-    shipped_configs(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments"),
-        &mut configs,
-    );
+    shipped_configs(&workspace().join("experiments"), &mut configs);
     assert!(configs.len() >= 4, "found only {configs:?}");
     for c in &configs {
         let loaded = Experiment::load(c, &[]).unwrap_or_else(|e| panic!("{}: {e}", c.display()));

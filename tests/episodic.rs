@@ -8,6 +8,7 @@ use psearch::run::{RunOptions, run_experiment};
 use psearch::{
     BuildOptions, Error, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory,
 };
+use psearch_test_support::{experiment, temp_dir};
 use serde::{Deserialize, Serialize};
 
 /// Scores like the benchmark (return = mean closeness to zero) until
@@ -95,8 +96,7 @@ fn a_nan_reward_is_an_error_naming_the_rollout_and_nothing_before_it_is_lost() {
 fn run_writes_what_was_done_when_a_rollout_fails() {
     let l = loaded(5, "nan");
     let learner = l.experiment.build(&l.context).unwrap();
-    let out = std::env::temp_dir().join(format!("psearch-midway-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let out = temp_dir("episodic", "midway");
     let err = run_experiment(
         &l,
         learner,
@@ -121,8 +121,7 @@ fn run_writes_what_was_done_when_a_rollout_fails() {
 #[test]
 fn the_benchmark_loop_follows_its_protocol() {
     // Rollout 0 and the last one are the unexplored mean; all others explored.
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-updating.toml");
+    let path = experiment("fig3/correlated-updating.toml");
     let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     let theta0 = learner.theta().clone();
@@ -142,8 +141,7 @@ fn the_benchmark_loop_follows_its_protocol() {
 
 #[test]
 fn one_seed_one_curve() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/uncorrelated-updating.toml");
+    let path = experiment("fig3/uncorrelated-updating.toml");
     let run_once = |seed: u64| {
         let l = Experiment::load(&path, &["rollouts=200".into(), format!("seed={seed}")]).unwrap();
         let mut learner = l.experiment.build(&l.context).unwrap();
@@ -201,8 +199,7 @@ mod shrinking {
 
 #[test]
 fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/uncorrelated-constant.toml");
+    let path = experiment("fig3/uncorrelated-constant.toml");
     let overrides = [
         "rollouts=60".to_string(),
         "explorer.type=\"shrinking\"".to_string(),
@@ -236,8 +233,7 @@ fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
 
 #[test]
 fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-updating.toml");
+    let path = experiment("fig3/correlated-updating.toml");
     let run_on = |threads: usize| {
         let l = Experiment::load(
             &path,
@@ -273,8 +269,7 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
 fn an_update_from_the_unexplored_mean_alone_leaves_eigen_lambda_as_it_was() {
     // After rollout 0 (the initial mean, eps = 0) Eq. (8) would give
     // Lambda = 0 and the clamp would pin it to its floor; it must not move.
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-updating.toml");
+    let path = experiment("fig3/correlated-updating.toml");
     let l = Experiment::load(&path, &[]).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     let initial = learner.explorer().covariance().lambda().clone();

@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use psearch::run::{RunOptions, run_experiment};
 use psearch::{BuildOptions, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory};
+use psearch_test_support::{fig3, stderr, temp_dir};
 use serde::{Deserialize, Serialize};
 
 fn psearch(args: &[&str]) -> Output {
@@ -17,21 +18,8 @@ fn psearch(args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("psearch-external-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn fig3() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-updating.toml")
-        .to_string_lossy()
-        .into_owned()
+    temp_dir("external", name)
 }
 
 /// The benchmark's reward, computed here from next.json the way a lab's
@@ -65,7 +53,7 @@ fn ask_tell_reproduces_the_in_process_run() {
     assert!(
         psearch(&[
             "run",
-            &fig3(),
+            &fig3("correlated-updating.toml"),
             "--out",
             reference.to_str().unwrap(),
             "--set",
@@ -80,7 +68,7 @@ fn ask_tell_reproduces_the_in_process_run() {
         "ask",
         dir.to_str().unwrap(),
         "--config",
-        &fig3(),
+        &fig3("correlated-updating.toml"),
         "--set",
         rollouts,
         "--set",

@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;
 
+use psearch_test_support::{fig3, read, temp_dir};
+
 const ROLLOUTS: &str = "rollouts=300";
 
 fn bin() -> Command {
@@ -12,16 +14,11 @@ fn bin() -> Command {
 }
 
 fn config() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-updating.toml")
-        .to_string_lossy()
-        .into_owned()
+    fig3("correlated-updating.toml")
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("psearch-resume-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    temp_dir("resume", name)
 }
 
 fn run_to_end(out: &Path) -> Output {
@@ -43,10 +40,6 @@ fn resume(dir: &Path) -> Output {
         .args(["resume", dir.to_str().unwrap()])
         .output()
         .unwrap()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 fn final_theta(dir: &Path) -> serde_json::Value {

@@ -9,16 +9,14 @@
 //!
 //! checked here against bounds derived by hand, not against the library.
 
-use psearch::BuildContext;
 use std::sync::Arc;
 
 use proptest::prelude::*;
 use psearch::explorers::{Noise, lower_bound_eigenvalues_with};
 use psearch::nalgebra::{DMatrix, DVector};
 use psearch::updaters::{Power, WeightForm};
-use psearch::{
-    BuildOptions, Covariance, Experiment, Outcome, Rewards, Rollout, UpdateContext, Updater,
-};
+use psearch::{Covariance, Experiment, Outcome, Rewards, Rollout, UpdateContext, Updater};
+use psearch_test_support::{experiment, proptest_config};
 
 /// The first 40 rollouts of the shipped Fig. 7 eigen-Lambda setup from
 /// +80 mm, with Eq. (4) and Eq. (8) as written (PoWER's prior weight
@@ -26,8 +24,7 @@ use psearch::{
 /// exploration it was taken under (the Sigma_k^-1 norm) and the largest
 /// exploration of any rollout in the units of its own Sigma.
 fn ball_in_cup_steps(kappa: f64, seed: u64) -> (f64, f64) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/sensitivity/as-written-far.toml");
+    let path = experiment("sensitivity/as-written-far.toml");
     let loaded = Experiment::load(
         &path,
         &[
@@ -210,7 +207,7 @@ fn whitened(p: &Partial) -> (DMatrix<f64>, Vec<(f64, DMatrix<f64>)>) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(proptest_config(256))]
 
     /// The step lies in span{Sigma phi_t : t rewarded in some reused
     /// rollout}: along anything the rewarded steps do not see, theta stays.
@@ -296,80 +293,4 @@ proptest! {
             prop_assert!((got[i] - want).abs() <= 1e-9 * (want + 1e-300), "{i}: {} vs {want}", got[i]);
         }
     }
-}
-
-#[test]
-fn success_rule_scales_sigma_by_gain_to_the_fourth_or_one_over_gain() {
-    use psearch::ExplorerConfig;
-    use psearch::explorers::{EigenLambdaConfig, StepSize};
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig3/correlated-constant.toml");
-    let loaded = Experiment::load(&path, &[]).unwrap();
-    let policy = loaded
-        .experiment
-        .build_policy(&BuildOptions::default())
-        .unwrap();
-    let cfg = EigenLambdaConfig {
-        beta_0: 1.0,
-        clamp: [1e-6, 1e6],
-        noise: Noise::Sampled,
-        step_size: Some(StepSize::SuccessRule { gain: 1.5 }),
-    };
-    let mut explorer = cfg
-        .build(&BuildContext::standalone().with_policy(policy.as_ref()))
-        .unwrap();
-    let sigma0 = explorer.covariance().clone();
-    let n = sigma0.n_params();
-    let steps = policy.steps();
-    // Every rollout's sampled exploration has eigen-coordinates
-    // c_i = sqrt(lambda_i), so Eq. (8) alone gives back Lambda exactly.
-    let e = DVector::from_iterator(n, sigma0.lambda().iter().map(|l| l.sqrt()));
-    let e = {
-        let mut out = DVector::zeros(n);
-        let psi = sigma0.psi(0).unwrap();
-        out.rows_mut(0, n).copy_from(&(psi * &e));
-        out
-    };
-    let theta = DVector::zeros(n);
-    let make = |j: usize, ret: f64| {
-        let mut r = Rollout::new(
-            j,
-            e.clone(),
-            true,
-            Outcome::new(Rewards::Linear(vec![ret; steps])),
-            steps,
-            sigma0.clone(),
-        )
-        .unwrap();
-        r.exploration = e.clone();
-        r
-    };
-    // Newest (index 1) best: success, x 1.5^4.
-    let (a, b) = (make(0, 0.1), make(1, 0.2));
-    explorer
-        .adapt(&psearch::AdaptContext {
-            theta: &theta,
-            reused: &[&b, &a],
-            rollouts_done: 2,
-        })
-        .unwrap();
-    let ratio = explorer.covariance().lambda()[3] / sigma0.lambda()[3];
-    assert!((ratio - 1.5f64.powi(4)).abs() < 1e-9, "{ratio}");
-    // Newest (index 2) not the best: / 1.5, and the shape is measured in
-    // units of the factor each rollout was sampled with.
-    let c = make(2, 0.05);
-    explorer
-        .adapt(&psearch::AdaptContext {
-            theta: &theta,
-            reused: &[&b, &a, &c],
-            rollouts_done: 3,
-        })
-        .unwrap();
-    let ratio2 = explorer.covariance().lambda()[3] / sigma0.lambda()[3];
-    // Shape: (w_b c^2/s_b + w_a c^2/s_a + w_c c^2/s_c)/sum w, with s_a = s_b = 1
-    // (sampled before the first update) and s_c = 1.5^4; scale 1.5^4 / 1.5.
-    let (wa, wb, wc) = (0.5, 1.0, 0.25);
-    let shape = (wa + wb + wc / 1.5f64.powi(4)) / (wa + wb + wc);
-    let want = shape * 1.5f64.powi(3);
-    assert!((ratio2 - want).abs() < 1e-9 * want, "{ratio2} vs {want}");
 }

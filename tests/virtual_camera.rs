@@ -1,17 +1,16 @@
 //! The virtual iiwa's camera is the ball-in-cup simulation of the executed
 //! cup path: fed the path the policy commands, it sees what the task sees.
 
-use std::path::Path;
-
 use psearch::adapters::iiwa::{Camera, ExecutedMotion};
 use psearch::nalgebra::Vector3;
 use psearch::tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 use psearch::virtual_camera::BallInCupCamera;
 use psearch::{Experiment, PolicyRepresentation};
+use psearch_test_support::experiment;
 
 #[test]
 fn the_camera_scores_the_executed_path_like_the_task() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
+    let path = experiment("ball-in-cup/far.toml");
     let l = Experiment::load(&path, &[]).unwrap();
     let policy: Box<dyn PolicyRepresentation> = l.experiment.build_policy(&l.context).unwrap();
     let traj = policy.rollout(&policy.initial_theta()).unwrap();

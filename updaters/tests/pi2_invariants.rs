@@ -1,5 +1,5 @@
-//! Property tests and hand-computed examples of PI-squared, PI-BB and the
-//! pi-bb-covariance explorer.
+//! Property tests and hand-computed examples of the PI-squared and PI-BB
+//! updaters (the pi-bb-covariance explorer's are in psearch-explorers).
 //!
 //! Every expectation is computed here from the equations, by explicit loops
 //! over rollouts k and steps t with dense matrices, never from the
@@ -11,18 +11,18 @@
 //!   M_t,d   = Sigma_d phi_t phi_t^T / (phi_t^T Sigma_d phi_t),
 //!   delta_t = sum_k P_t,k M_t,d eps_k,d     (or sum_k P_t,k eps_k,d without projection),
 //!   delta_j = sum_t (T - t) phi_t,j delta_t,j / sum_t (T - t) phi_t,j,
-//!   PI-BB:    theta' = sum_k P_k theta_k with P_k from S_0,k,
-//!   Sigma'_d = clamp_eig((1 - rate) Sigma_d + rate sum_k P_k eps_k,d eps_k,d^T).
+//!   PI-BB:    theta' = sum_k P_k theta_k with P_k from S_0,k.
 
 use std::sync::Arc;
 
+use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
-use psearch::explorers::PiBbCovariance;
-use psearch::nalgebra::{DMatrix, DVector};
-use psearch::updaters::{CostMapping, Pi2, PiBb, Projection, probabilities};
-use psearch::{
-    AdaptContext, Covariance, Explorer, Outcome, Rewards, Rollout, UpdateContext, Updater,
+use psearch_core::{Covariance, Outcome, Rewards, Rollout, UpdateContext, Updater};
+use psearch_test_support::{
+    basis, cost_mapping as mapping, cost_of, expected_probabilities, orthonormal, proptest_config,
+    q_values,
 };
+use psearch_updaters::{CostMapping, Pi2, PiBb, Projection, probabilities};
 
 // ---------------------------------------------------------------------------
 // Random problems
@@ -60,23 +60,6 @@ impl Case {
         }
         .unwrap()
     }
-}
-
-fn orthonormal(k: usize) -> impl Strategy<Value = DMatrix<f64>> {
-    prop::collection::vec(-1.0..1.0f64, k * k)
-        .prop_map(move |v| DMatrix::from_vec(k, k, v).qr().q())
-}
-
-/// Rows of positive activations normalized to sum 1 (like the primitives' phi).
-fn basis(steps: usize, k: usize) -> impl Strategy<Value = DMatrix<f64>> {
-    prop::collection::vec(0.01..1.0f64, steps * k).prop_map(move |v| {
-        let mut b = DMatrix::from_row_slice(steps, k, &v);
-        for mut row in b.row_iter_mut() {
-            let s = row.sum();
-            row /= s;
-        }
-        b
-    })
 }
 
 /// A reward: often exactly 0 (so Q_t = 0 happens at the end of rollouts,
@@ -131,10 +114,6 @@ fn case() -> impl Strategy<Value = Case> {
                     }
                 })
         })
-}
-
-fn mapping() -> impl Strategy<Value = CostMapping> {
-    prop_oneof![Just(CostMapping::NegLog), Just(CostMapping::Negated)]
 }
 
 fn projection() -> impl Strategy<Value = Projection> {
@@ -209,47 +188,6 @@ fn pi_bb_update(case: &Case, h: f64, cost: CostMapping) -> DVector<f64> {
 // ---------------------------------------------------------------------------
 // Independent expectations
 // ---------------------------------------------------------------------------
-
-fn q_values(r: &[f64]) -> Vec<f64> {
-    (0..r.len()).map(|t| r[t..].iter().sum()).collect()
-}
-
-fn cost_of(q: f64, cost: CostMapping) -> f64 {
-    match cost {
-        CostMapping::NegLog => {
-            if q == 0.0 {
-                f64::INFINITY
-            } else {
-                -q.ln()
-            }
-        }
-        CostMapping::Negated => -q,
-    }
-}
-
-/// P_k from costs, by the formula (the +inf and all-equal rules spelled out).
-fn expected_probabilities(s: &[f64], h: f64) -> Vec<f64> {
-    let finite: Vec<f64> = s.iter().copied().filter(|c| c.is_finite()).collect();
-    if finite.is_empty() {
-        return vec![1.0 / s.len() as f64; s.len()];
-    }
-    let min = finite.iter().copied().fold(f64::INFINITY, f64::min);
-    let max = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let raw: Vec<f64> = s
-        .iter()
-        .map(|&c| {
-            if !c.is_finite() {
-                0.0
-            } else if max == min {
-                1.0
-            } else {
-                (-h * (c - min) / (max - min)).exp()
-            }
-        })
-        .collect();
-    let z: f64 = raw.iter().sum();
-    raw.iter().map(|w| w / z).collect()
-}
 
 /// P_t,k for every step (rows) and rollout (columns).
 fn expected_step_probabilities(case: &Case, h: f64, cost: CostMapping) -> DMatrix<f64> {
@@ -333,7 +271,7 @@ fn close(a: &DVector<f64>, b: &DVector<f64>, tol: f64) -> bool {
 // ---------------------------------------------------------------------------
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(proptest_config(256))]
 
     /// P >= 0, sum 1, unchanged by S -> S + b and S -> c S (c > 0), and a
     /// lower cost never gets a smaller probability.
@@ -499,148 +437,6 @@ proptest! {
 }
 
 // ---------------------------------------------------------------------------
-// The covariance explorer
-// ---------------------------------------------------------------------------
-
-/// One adaptation: the mean before it, and the reused theta_k with their returns.
-type Adaptation = (DVector<f64>, Vec<(DVector<f64>, f64)>);
-
-#[derive(Debug, Clone)]
-struct CovCase {
-    dims: usize,
-    k: usize,
-    initial_psi: Option<Vec<DMatrix<f64>>>,
-    initial_lambda: DVector<f64>,
-    /// Several adaptations in a row.
-    steps: Vec<Adaptation>,
-    rate: f64,
-    clamp: [f64; 2],
-    cost: CostMapping,
-}
-
-fn cov_case() -> impl Strategy<Value = CovCase> {
-    (1..=2usize, 1..=5usize, any::<bool>(), 1..=4usize).prop_flat_map(|(dims, k, corr, updates)| {
-        let n = dims * k;
-        let psi = if corr {
-            prop::collection::vec(orthonormal(k), dims)
-                .prop_map(Some)
-                .boxed()
-        } else {
-            Just(None).boxed()
-        };
-        let reused = prop::collection::vec(
-            (prop::collection::vec(-30.0..30.0f64, n), 0.0..1.0f64),
-            1..8,
-        );
-        let step =
-            (prop::collection::vec(-10.0..10.0f64, n), reused).prop_map(|(theta, reused)| {
-                let theta = DVector::from_vec(theta);
-                let reused = reused
-                    .into_iter()
-                    .map(|(e, q)| (&theta + DVector::from_vec(e), q))
-                    .collect();
-                (theta, reused)
-            });
-        (
-            psi,
-            prop::collection::vec(0.5..50.0f64, n),
-            prop::collection::vec(step, updates),
-            prop_oneof![Just(1.0), 0.05..1.0f64],
-            (0.001..1.0f64, 1.0..100.0f64),
-            mapping(),
-        )
-            .prop_map(
-                move |(initial_psi, lambda, steps, rate, (lo, hi), cost)| CovCase {
-                    dims,
-                    k,
-                    initial_psi,
-                    initial_lambda: DVector::from_vec(lambda),
-                    steps,
-                    rate,
-                    clamp: [lo, hi],
-                    cost,
-                },
-            )
-    })
-}
-
-fn rollout_at(index: usize, theta: DVector<f64>, ret: f64, cov: &Covariance) -> Rollout {
-    Rollout::new(
-        index,
-        theta,
-        true,
-        Outcome::new(Rewards::Linear(vec![ret])),
-        1,
-        cov.clone(),
-    )
-    .unwrap()
-}
-
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
-
-    /// After every adaptation Sigma is symmetric positive definite, its
-    /// eigenvectors are orthonormal, its eigenvalues lie in [floor,
-    /// ceiling], and it is the formula's (1 - rate) Sigma + rate sum_k P_k
-    /// eps_k eps_k^T with that matrix's eigenvalues clamped.
-    #[test]
-    fn adapted_covariance_stays_spd_and_inside_its_bounds(c in cov_case()) {
-        let initial = match &c.initial_psi {
-            None => Covariance::diagonal(c.dims, c.k, c.initial_lambda.clone()),
-            Some(p) => Covariance::eigen(c.dims, c.k, Arc::new(p.clone()), c.initial_lambda.clone()),
-        }.unwrap();
-        let min0 = c.initial_lambda.min();
-        let max0 = c.initial_lambda.max();
-        let (floor, ceiling) = (c.clamp[0] * min0, c.clamp[1] * max0);
-        let mut ex = PiBbCovariance::new(initial, 10.0, c.cost, c.rate, c.clamp).unwrap();
-        prop_assert_eq!(ex.bounds(), [floor, ceiling]);
-        for (theta, reused) in &c.steps {
-            let before = ex.covariance().dense();
-            let rs: Vec<Rollout> = reused.iter().enumerate().map(|(i, (t, q))| rollout_at(i, t.clone(), *q, ex.covariance())).collect();
-            let refs: Vec<&Rollout> = rs.iter().collect();
-            ex.adapt(&AdaptContext { theta, reused: &refs, rollouts_done: 1 }).unwrap();
-            let cov = ex.covariance();
-            prop_assert!(!cov.is_diagonal());
-            for d in 0..c.dims {
-                let p = cov.psi(d).unwrap();
-                prop_assert!((p.transpose() * p - DMatrix::identity(c.k, c.k)).norm() < 1e-10);
-            }
-            for &l in cov.lambda().iter() {
-                prop_assert!(l >= floor && l <= ceiling, "{l} outside [{floor}, {ceiling}]");
-            }
-            let sigma = cov.dense();
-            let scale = sigma.norm();
-            prop_assert!((&sigma - sigma.transpose()).norm() <= 1e-12 * scale);
-            prop_assert!(sigma.clone().cholesky().is_some());
-            let eig = sigma.clone().symmetric_eigen();
-            prop_assert!(eig.eigenvalues.min() >= floor * (1.0 - 1e-9));
-            // The formula, block by block.
-            let s: Vec<f64> = reused.iter().map(|(_, q)| cost_of(*q, c.cost)).collect();
-            let w = expected_probabilities(&s, 10.0);
-            let k = c.k;
-            for d in 0..c.dims {
-                let mut target = before.view((d * k, d * k), (k, k)) * (1.0 - c.rate);
-                for ((t, _), wk) in reused.iter().zip(&w) {
-                    let e = t.rows(d * k, k) - theta.rows(d * k, k);
-                    target += &e * e.transpose() * (c.rate * wk);
-                }
-                let got = sigma.view((d * k, d * k), (k, k)).into_owned();
-                let te = target.clone().symmetric_eigen();
-                for (i, mu) in te.eigenvalues.iter().enumerate() {
-                    let v = te.eigenvectors.column(i);
-                    let err = (&got * v - v * mu.clamp(floor, ceiling)).norm();
-                    prop_assert!(err <= 1e-8 * (1.0 + got.norm()), "eigenpair {i}: {err}");
-                }
-            }
-            // Cross-dimension blocks stay zero.
-            if c.dims == 2 {
-                prop_assert!(sigma.view((0, k), (k, k)).norm() == 0.0);
-            }
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------
 // Hand-computed examples
 // ---------------------------------------------------------------------------
 
@@ -654,21 +450,8 @@ proptest! {
 ///
 ///   theta' = (4 (1, 0) + 2 (0, 2) + (-1, -1)) / 7 = (3/7, 3/7) = (0.42857142857142855, ...).
 ///
-/// Covariance, eps_k = theta_k - (0, 0):
-///   Sigma_new = 4/7 [[1,0],[0,0]] + 2/7 [[0,0],[0,4]] + 1/7 [[1,1],[1,1]]
-///             = [[5/7, 1/7], [1/7, 9/7]].
-/// (a) Sigma_0 = I, rate 1/2, clamp [0.01, 10] (inactive):
-///   Sigma' = (I + Sigma_new) / 2 = [[6/7, 1/14], [1/14, 8/7]]
-///          = [[0.8571428571428571, 0.07142857142857142], [.., 1.1428571428571428]],
-///   eigenvalues 1 -+ sqrt((1/7)^2 + (1/14)^2) = 1 -+ sqrt(5)/14 = 0.840280858750015, 1.159719141249985.
-/// (b) rate 1, clamp [0.01, 1.2] x the initial eigenvalue 1: Sigma_new has
-///   eigenvalues 1 -+ sqrt(5)/7 = 0.68056171750003, 1.31943828249997; the larger
-///   is clamped to 1.2 along its eigenvector v2 ~ (1, 2 + sqrt 5):
-///   (5/7 - l2) x + y/7 = 0 -> y = (7 l2 - 5) x = (2 + sqrt 5) x, |v2|^2 = 10 + 4 sqrt 5 = 18.94427190999916,
-///   Sigma_b = Sigma_new - (l2 - 1.2) v2 v2^T, c = (l2 - 1.2) / |v2|^2 = 0.11943828249997002 / 18.94427190999916
-///           = 0.006304717492833712,
-///   Sigma_b = [[5/7 - c, 1/7 - c (2 + sqrt 5)], [.., 9/7 - c (9 + 4 sqrt 5)]]
-///           = [[0.7079809967928806, 0.1161499309785672], [.., 1.1725807207071495]].
+/// (The covariance these rollouts give the `pi-bb-covariance` explorer is
+/// worked out by hand in psearch-explorers' tests/pi_bb_covariance.rs.)
 #[test]
 fn pi_bb_by_hand() {
     let h = 2.0 * std::f64::consts::LN_2;
@@ -710,47 +493,6 @@ fn pi_bb_by_hand() {
         for v in next.iter() {
             assert!((v - 0.42857142857142855).abs() < 1e-15, "{next}");
         }
-        let ctx = AdaptContext {
-            theta: &theta,
-            reused: &refs,
-            rollouts_done: 3,
-        };
-
-        let mut a = PiBbCovariance::new(eye.clone(), h, cost, 0.5, [0.01, 10.0]).unwrap();
-        a.adapt(&ctx).unwrap();
-        let sa = a.covariance().dense();
-        let expect_a = [
-            [0.8571428571428571, 0.07142857142857142],
-            [0.07142857142857142, 1.1428571428571428],
-        ];
-        for i in 0..2 {
-            for j in 0..2 {
-                assert!((sa[(i, j)] - expect_a[i][j]).abs() < 1e-14, "{sa}");
-            }
-        }
-        let la = a.covariance().lambda();
-        assert!(
-            (la.min() - 0.840280858750015).abs() < 1e-14
-                && (la.max() - 1.159719141249985).abs() < 1e-14
-        );
-
-        let mut b = PiBbCovariance::new(eye.clone(), h, cost, 1.0, [0.01, 1.2]).unwrap();
-        b.adapt(&ctx).unwrap();
-        let sb = b.covariance().dense();
-        let expect_b = [
-            [0.7079809967928806, 0.1161499309785672],
-            [0.1161499309785672, 1.1725807207071495],
-        ];
-        for i in 0..2 {
-            for j in 0..2 {
-                assert!((sb[(i, j)] - expect_b[i][j]).abs() < 1e-14, "{sb}");
-            }
-        }
-        let lb = b.covariance().lambda();
-        assert!(
-            (lb.min() - 0.68056171750003).abs() < 1e-14 && lb.max() == 1.2,
-            "{lb}"
-        );
     }
 }
 

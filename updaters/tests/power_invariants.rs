@@ -1,6 +1,5 @@
-//! Property tests of the lower-bound updates: PoWER's mean update (Eq. 4),
-//! the exploration updates Eq. (6) / Eq. (8) with their clamps, and the
-//! beta_k R^-1 schedules.
+//! Property tests of PoWER's mean update, the paper's Eq. (4), full and
+//! diagonal W_t.
 //!
 //! Every expectation is computed here, from the paper's equations, by
 //! explicit loops over rollouts j and time steps t:
@@ -11,54 +10,22 @@
 //!   G_j    = sum_t Q_jt W_jt,
 //!   theta' = (sum_j G_j)^-1 sum_j G_j theta_j           (Eq. 4, eps_j = theta_j - theta),
 //!   L(th)  = -sum_j sum_t Q_jt (theta_j - th)^T W_jt (theta_j - th),
-//!   Lambda'= sum_j w_j (Psi^T eps_j)^2 / sum_j w_j,  w_j = sum_t Q_jt   (Eq. 6 / 8),
 //!
 //! never from the library's own intermediate results.
 
-use psearch::BuildContext;
-use std::sync::Arc;
-
+use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
-use psearch::explorers::{
-    CorrelatedConfig, DiagonalAdaptiveConfig, EigenLambdaConfig, Schedule, lower_bound_eigenvalues,
+use psearch_core::{
+    BuildContext, ExplorerConfig, Outcome, PolicyRepresentation, Rewards, Rollout, UpdateContext,
+    Updater,
 };
-use psearch::nalgebra::{DMatrix, DVector};
-use psearch::policies::{Ijspeert, IjspeertConfig};
-use psearch::updaters::{Power, WeightForm};
-use psearch::{
-    AdaptContext, BuildOptions, Covariance, Explorer, ExplorerConfig, Outcome,
-    PolicyRepresentation, Rewards, Rollout, UpdateContext, Updater,
-};
+use psearch_explorers::EigenLambdaConfig;
+use psearch_test_support::{Sigma, basis, ijspeert, max_diff, proptest_config, q_values, sigma};
+use psearch_updaters::{Power, WeightForm};
 
 // ---------------------------------------------------------------------------
 // Random problems
 // ---------------------------------------------------------------------------
-
-/// An exploration covariance as the test knows it: Sigma_d = Psi_d diag(lambda_d) Psi_d^T.
-#[derive(Debug, Clone)]
-struct Sigma {
-    /// `None`: Psi = I (a diagonal Sigma).
-    psi: Option<Vec<DMatrix<f64>>>,
-    lambda: DVector<f64>,
-}
-
-impl Sigma {
-    fn block(&self, d: usize, k: usize) -> DMatrix<f64> {
-        let lam = DMatrix::from_diagonal(&self.lambda.rows(d * k, k).into_owned());
-        match &self.psi {
-            None => lam,
-            Some(p) => &p[d] * lam * p[d].transpose(),
-        }
-    }
-
-    fn covariance(&self, dims: usize, k: usize) -> Covariance {
-        match &self.psi {
-            None => Covariance::diagonal(dims, k, self.lambda.clone()),
-            Some(p) => Covariance::eigen(dims, k, Arc::new(p.clone()), self.lambda.clone()),
-        }
-        .expect("a valid covariance")
-    }
-}
 
 #[derive(Debug, Clone)]
 struct Run {
@@ -85,43 +52,6 @@ enum Kind {
 }
 
 /// A random orthonormal k x k matrix (the Q of a random matrix).
-fn orthonormal(k: usize) -> impl Strategy<Value = DMatrix<f64>> {
-    prop::collection::vec(-1.0..1.0f64, k * k)
-        .prop_map(move |v| DMatrix::from_vec(k, k, v).qr().q())
-}
-
-fn sigma(dims: usize, k: usize, correlated: bool) -> BoxedStrategy<Sigma> {
-    let lambda = prop::collection::vec(0.1..10.0f64, dims * k).prop_map(DVector::from_vec);
-    if correlated {
-        (prop::collection::vec(orthonormal(k), dims), lambda)
-            .prop_map(|(p, l)| Sigma {
-                psi: Some(p),
-                lambda: l,
-            })
-            .boxed()
-    } else {
-        lambda
-            .prop_map(|l| Sigma {
-                psi: None,
-                lambda: l,
-            })
-            .boxed()
-    }
-}
-
-/// Rows of positive activations, each normalized to sum 1 (like phi_k / sum_j phi_j).
-fn basis(steps: usize, k: usize) -> impl Strategy<Value = DMatrix<f64>> {
-    prop::collection::vec(0.01..1.0f64, steps * k).prop_map(move |v| {
-        let mut b = DMatrix::from_row_slice(steps, k, &v);
-        for mut row in b.row_iter_mut() {
-            let s = row.sum();
-            row /= s;
-        }
-        b
-    })
-}
-
-/// `steps > kernels`, so every G_j is (generically) invertible.
 fn case(kind: Kind) -> impl Strategy<Value = Case> {
     case_with(kind, false)
 }
@@ -226,14 +156,6 @@ fn power_update(case: &Case, form: WeightForm) -> DVector<f64> {
 // Independent expectations
 // ---------------------------------------------------------------------------
 
-/// Q_t = sum_{s >= t} r_s.
-fn q_values(rewards: &[f64]) -> Vec<f64> {
-    (0..rewards.len())
-        .map(|t| rewards[t..].iter().sum())
-        .collect()
-}
-
-/// phi_t^T Sigma_jd phi_t.
 fn phi_sigma_phi(case: &Case, run: &Run, d: usize, t: usize) -> f64 {
     let phi = case.basis.row(t).transpose();
     (phi.transpose() * run.sigma.block(d, case.k) * &phi)[(0, 0)]
@@ -339,10 +261,6 @@ fn scale(case: &Case) -> f64 {
         .max(1.0)
 }
 
-fn max_diff(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
-    (a - b).amax()
-}
-
 fn forms() -> impl Strategy<Value = WeightForm> {
     prop_oneof![Just(WeightForm::Full), Just(WeightForm::Diagonal)]
 }
@@ -359,7 +277,7 @@ fn expected(case: &Case, form: WeightForm) -> DVector<f64> {
 // ---------------------------------------------------------------------------
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(128))]
+    #![proptest_config(proptest_config(128))]
 
     /// (1) Diagonal Sigma, diagonal form: theta' is a convex combination of the
     /// theta_j, coordinate by coordinate.
@@ -560,7 +478,7 @@ fn closed_form_and_lower_bound_on_the_benchmark_basis() {
     let runs = (0..10)
         .map(|j| {
             let mut eps = DVector::zeros(k);
-            cov.sample(&mut psearch::rollout_rng(7, j), &mut eps);
+            cov.sample(&mut psearch_core::rollout_rng(7, j), &mut eps);
             let rewards = (0..201)
                 .map(|t| (-((t as f64 / 23.0).sin() - 0.01 * eps[j % k]).powi(2)).exp() / 201.0)
                 .collect();
@@ -599,385 +517,6 @@ fn closed_form_and_lower_bound_on_the_benchmark_basis() {
     }
 }
 
-// ---------------------------------------------------------------------------
-// Eq. (6) and Eq. (8)
-// ---------------------------------------------------------------------------
-
-fn ijspeert(dims: usize, k: usize) -> Ijspeert {
-    let cfg = IjspeertConfig {
-        kernels: k,
-        start: Some(vec![0.0; dims]),
-        goal: Some(vec![1.0; dims]),
-        ..Default::default()
-    };
-    Ijspeert::new(&cfg, &BuildOptions::default()).unwrap()
-}
-
-/// Eq. (6)/(8) by hand: sum_j w_j (Psi^T eps_j)^2 / sum_j w_j, w_j = sum_t Q_jt,
-/// with Psi as the test knows it.
-fn expected_lambda(
-    dims: usize,
-    k: usize,
-    psi: Option<&[DMatrix<f64>]>,
-    theta: &DVector<f64>,
-    runs: &[(DVector<f64>, Vec<f64>)],
-) -> DVector<f64> {
-    let mut num = DVector::zeros(dims * k);
-    let mut den = 0.0;
-    for (th, rewards) in runs {
-        let w: f64 = q_values(rewards).iter().sum();
-        let eps = th - theta;
-        for d in 0..dims {
-            let e = eps.rows(d * k, k).into_owned();
-            let coords = match psi {
-                None => e,
-                Some(p) => p[d].transpose() * e,
-            };
-            for i in 0..k {
-                num[d * k + i] += w * coords[i].powi(2);
-            }
-        }
-        den += w;
-    }
-    num / den
-}
-
-fn plain_rollouts(
-    cov: &Covariance,
-    runs: &[(DVector<f64>, Vec<f64>)],
-    rewards: impl Fn(&[f64]) -> Rewards,
-) -> Vec<Rollout> {
-    runs.iter()
-        .enumerate()
-        .map(|(j, (th, r))| {
-            Rollout::new(
-                j,
-                th.clone(),
-                true,
-                Outcome::new(rewards(r)),
-                r.len(),
-                cov.clone(),
-            )
-            .unwrap()
-        })
-        .collect()
-}
-
-fn sym_eigenvalues(m: &DMatrix<f64>) -> DVector<f64> {
-    m.clone().symmetric_eigen().eigenvalues
-}
-
-/// Orthonormality and reconstruction of a covariance held in eigen form,
-/// checked on the dense matrix.
-fn check_eigen_form(cov: &Covariance) -> Result<(), TestCaseError> {
-    let k = cov.kernels();
-    for d in 0..cov.dims() {
-        if let Some(p) = cov.psi(d) {
-            let err = (p.transpose() * p - DMatrix::identity(k, k)).amax();
-            prop_assert!(err <= 1e-10, "Psi^T Psi - I = {err:e}");
-        }
-    }
-    let s = cov.dense();
-    let asym = (&s - s.transpose()).amax();
-    prop_assert!(
-        asym <= 1e-12 * s.amax().max(f64::MIN_POSITIVE),
-        "Sigma not symmetric: {asym:e}"
-    );
-    let ev = sym_eigenvalues(&s);
-    prop_assert!(
-        ev.min() >= -1e-10 * ev.amax(),
-        "Sigma has eigenvalue {}",
-        ev.min()
-    );
-    prop_assert!(
-        cov.lambda().iter().all(|&l| l >= 0.0),
-        "negative eigenvalue {}",
-        cov.lambda()
-    );
-    Ok(())
-}
-
-/// (theta_j, rewards r_jt) of the rollouts an exploration update reuses.
-type Runs = Vec<(DVector<f64>, Vec<f64>)>;
-
-/// Rollouts for the exploration update: thetas around a mean, rewards in
-/// [0, 1] (some exactly zero), over a few steps.
-fn adapt_runs(n: usize) -> impl Strategy<Value = (DVector<f64>, Runs)> {
-    let reward = prop_oneof![1 => Just(0.0), 4 => 0.0..1.0f64];
-    let run = (
-        prop::collection::vec(-50.0..50.0f64, n),
-        prop::collection::vec(reward, 1..6),
-    );
-    (
-        prop::collection::vec(-10.0..10.0f64, n),
-        prop::collection::vec(run, 1..8),
-    )
-        .prop_map(|(theta, runs)| {
-            let theta = DVector::from_vec(theta);
-            let runs = runs
-                .into_iter()
-                .map(|(e, r)| (&theta + DVector::from_vec(e), r))
-                .collect();
-            (theta, runs)
-        })
-}
-
-fn has_reward(runs: &[(DVector<f64>, Vec<f64>)]) -> bool {
-    runs.iter().any(|(_, r)| r.iter().any(|&v| v > 0.0))
-}
-
-fn relative_close(a: &DVector<f64>, b: &DVector<f64>, rel: f64) -> bool {
-    a.iter()
-        .zip(b.iter())
-        .all(|(x, y)| (x - y).abs() <= rel * y.abs().max(1e-300) + 1e-300)
-}
-
-/// The dimension count and kernels of the adaptation problems, and a
-/// random covariance with a random mean and rollouts around it.
-fn eq8_problem() -> impl Strategy<Value = (usize, usize, Sigma, DVector<f64>, Runs)> {
-    (1..=2usize, 1..=6usize, any::<bool>()).prop_flat_map(|(dims, k, corr)| {
-        (
-            Just(dims),
-            Just(k),
-            sigma(dims, k, corr),
-            adapt_runs(dims * k),
-        )
-            .prop_map(|(dims, k, s, (theta, runs))| (dims, k, s, theta, runs))
-    })
-}
-
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(128))]
-
-    /// (6) Eq. (6) (Psi = I) and Eq. (8) (random orthonormal Psi) equal the
-    /// hand-computed weighted average, are non-negative, and do not change
-    /// when the rewards are scaled or reported as log-rewards far below
-    /// double range.
-    #[test]
-    fn lower_bound_eigenvalues_are_the_weighted_average((dims, k, sigma, theta, runs) in eq8_problem()) {
-        let cov = sigma.covariance(dims, k);
-        let rs = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.to_vec()));
-        let refs: Vec<&Rollout> = rs.iter().collect();
-        let got = lower_bound_eigenvalues(&cov, &theta, &refs);
-        if !has_reward(&runs) {
-            prop_assert!(got.is_none());
-            return Ok(());
-        }
-        let got = got.unwrap();
-        let want = expected_lambda(dims, k, sigma.psi.as_deref(), &theta, &runs);
-        prop_assert!(got.iter().all(|&l| l >= 0.0));
-        prop_assert!(relative_close(&got, &want, 1e-10) || max_diff(&got, &want) <= 1e-12 * want.amax(),
-            "Eq. (8): {got} vs {want}");
-        for c in [1e-300, 1e300 / 10.0, 0.5 * f64::MAX] {
-            let scaled = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.iter().map(|v| v * c).collect()));
-            let refs: Vec<&Rollout> = scaled.iter().collect();
-            let again = lower_bound_eigenvalues(&cov, &theta, &refs).unwrap();
-            prop_assert!(max_diff(&again, &got) <= 1e-9 * got.amax(), "c = {c:e}: {again} vs {got}");
-        }
-        let logs = plain_rollouts(&cov, &runs, |r| Rewards::Log(r.iter().map(|v| v.ln() - 5000.0).collect()));
-        let refs: Vec<&Rollout> = logs.iter().collect();
-        let again = lower_bound_eigenvalues(&cov, &theta, &refs).unwrap();
-        prop_assert!(max_diff(&again, &got) <= 1e-9 * got.amax(), "log r - 5000: {again} vs {got}");
-    }
-
-    /// (6) The adaptive explorers (Eq. 6 diagonal, Eq. 8 eigen-Lambda) after
-    /// any number of adaptations: each step is clamp(Eq. (8)) relative to the
-    /// initial eigenvalues, Psi stays the initial orthonormal Psi, and Sigma
-    /// stays symmetric positive semi-definite.
-    #[test]
-    fn adaptive_explorers_stay_clamped_and_psd(
-        dims in 1..=2usize,
-        k in 1..=10usize,
-        eigen in any::<bool>(),
-        clamp in (0.01..1.0f64, 1.0..1000.0f64),
-        variance in 1.0..5000.0f64,
-        per_parameter in prop::option::of(prop::collection::vec(1.0..5000.0f64, 20)),
-        steps in prop::collection::vec(adapt_runs(20), 1..12),
-    ) {
-        let policy = ijspeert(dims, k);
-        let clamp = [clamp.0, clamp.1];
-        let mut explorer: Box<dyn Explorer> = if eigen {
-            EigenLambdaConfig { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
-        } else {
-            let variances = per_parameter.map(|v| v[..dims * k].to_vec());
-            DiagonalAdaptiveConfig { variance, variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
-        };
-        let initial = explorer.covariance().clone();
-        check_eigen_form(&initial)?;
-        prop_assert_eq!(initial.is_diagonal(), !eigen);
-        if eigen {
-            // Sigma_0 = beta_0 R^-1, with R from an A2 built here.
-            let want = r_inverse(k) * variance;
-            for d in 0..dims {
-                let err = (initial.block(d) - &want).amax();
-                prop_assert!(err <= 1e-9 * want.amax(), "Sigma_0 block {d} differs from beta_0 R^-1 by {err:e}");
-            }
-        }
-        let psi: Vec<Option<DMatrix<f64>>> = (0..dims).map(|d| initial.psi(d).cloned()).collect();
-        let n = dims * k;
-        for (theta, runs) in &steps {
-            let theta = theta.rows(0, n).into_owned();
-            let runs: Vec<(DVector<f64>, Vec<f64>)> = runs.iter().map(|(th, r)| (th.rows(0, n).into_owned(), r.clone())).collect();
-            let before = explorer.covariance().clone();
-            let rs = plain_rollouts(&before, &runs, |r| Rewards::Linear(r.to_vec()));
-            let refs: Vec<&Rollout> = rs.iter().collect();
-            explorer.adapt(&AdaptContext { theta: &theta, reused: &refs, rollouts_done: rs.len() }).unwrap();
-            let now = explorer.covariance();
-            check_eigen_form(now)?;
-            for (d, p) in psi.iter().enumerate() {
-                prop_assert_eq!(now.psi(d), p.as_ref(), "Psi changed");
-            }
-            let want = if has_reward(&runs) {
-                let blocks: Option<Vec<DMatrix<f64>>> = psi.iter().cloned().collect();
-                let raw = expected_lambda(dims, k, blocks.as_deref(), &theta, &runs);
-                raw.zip_map(initial.lambda(), |v, l0| v.max(clamp[0] * l0).min(clamp[1] * l0))
-            } else {
-                before.lambda().clone()
-            };
-            prop_assert!(relative_close(now.lambda(), &want, 1e-9), "{} vs {}", now.lambda(), want);
-            for (l, l0) in now.lambda().iter().zip(initial.lambda().iter()) {
-                prop_assert!(*l >= clamp[0] * l0 && *l <= clamp[1] * l0, "{l} outside {clamp:?} x {l0}");
-            }
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------
-// beta_k schedules (7)
-// ---------------------------------------------------------------------------
-
-/// R^-1 with R = A2^T A2 and A2 the paper's (n+2) x n second-difference
-/// matrix, built and inverted here (nalgebra's LU inverse).
-fn r_inverse(n: usize) -> DMatrix<f64> {
-    let a2 = DMatrix::from_fn(n + 2, n, |i, j| match i as i64 - j as i64 {
-        0 | 2 => 1.0,
-        1 => -2.0,
-        _ => 0.0,
-    });
-    (a2.transpose() * a2)
-        .try_inverse()
-        .expect("R is invertible")
-}
-
-const KS: [usize; 12] = [0, 1, 10, 30, 59, 60, 61, 90, 120, 300, 1200, 100_000];
-
-#[test]
-fn schedules_follow_their_formulas() {
-    let beta_0 = 3000.0;
-    let tanh = Schedule::Tanh {
-        center: 60.0,
-        width: 30.0,
-    };
-    for k in KS {
-        let kf = k as f64;
-        let want = beta_0 * (1.0 - ((kf - 60.0) / 30.0).tanh()) / 2.0;
-        let got = beta_0 * tanh.factor(k);
-        assert!(
-            (got - want).abs() <= 1e-12 * beta_0,
-            "tanh at k = {k}: {got} vs {want}"
-        );
-    }
-    assert_eq!(tanh.factor(60), 0.5);
-    assert!((tanh.factor(0) - (1.0 + 2f64.tanh()) / 2.0).abs() < 1e-15);
-    assert!(tanh.factor(100_000) >= 0.0 && tanh.factor(100_000) < 1e-15);
-    for c in [1.0, 25.0, 300.0] {
-        let hyp = Schedule::Hyperbolic { c };
-        for k in KS {
-            let want = beta_0 * c / (c + k as f64);
-            assert!(
-                (beta_0 * hyp.factor(k) - want).abs() <= 1e-12 * beta_0,
-                "hyperbolic c = {c} at k = {k}"
-            );
-        }
-        assert_eq!(hyp.factor(0), 1.0);
-    }
-    assert_eq!(Schedule::Constant.factor(1234), 1.0);
-    // The config defaults are the paper's baseline: center 60, width 30.
-    let parsed: Schedule = psearch::serde_json::from_str(r#"{"type": "tanh"}"#).unwrap();
-    assert_eq!(parsed, tanh);
-}
-
-/// (7) The correlated explorer's Sigma after adapt at k is beta_k R^-1, for
-/// every schedule, compared densely with an inverse computed here.
-#[test]
-fn correlated_explorer_is_beta_k_r_inverse() {
-    let beta_0 = 2000.0;
-    for (dims, k) in [(1, 10), (2, 4), (1, 1), (3, 7)] {
-        let policy = ijspeert(dims, k);
-        let r_inv = r_inverse(k);
-        let schedules = [
-            Schedule::Constant,
-            Schedule::Tanh {
-                center: 60.0,
-                width: 30.0,
-            },
-            Schedule::Tanh {
-                center: 5.0,
-                width: 2.0,
-            },
-            Schedule::Hyperbolic { c: 50.0 },
-        ];
-        for schedule in &schedules {
-            let cfg: Box<dyn ExplorerConfig> = Box::new(CorrelatedConfig {
-                beta_0,
-                schedule: *schedule,
-            });
-            // Through the registry, as a config file would build it.
-            let json = psearch::serde_json::to_string(&cfg).unwrap();
-            let cfg: Box<dyn ExplorerConfig> = psearch::serde_json::from_str(&json).unwrap();
-            let mut explorer = cfg
-                .build(&BuildContext::standalone().with_policy(&policy))
-                .unwrap();
-            let want0 = &r_inv * beta_0;
-            let dense = explorer.covariance().dense();
-            assert!(
-                blockdiag_close(&dense, &want0, dims, k),
-                "{schedule:?} initial Sigma"
-            );
-            let theta = DVector::zeros(dims * k);
-            for kk in KS {
-                explorer
-                    .adapt(&AdaptContext {
-                        theta: &theta,
-                        reused: &[],
-                        rollouts_done: kk,
-                    })
-                    .unwrap();
-                let factor = paper_factor(schedule, kk as f64);
-                let want = &r_inv * (beta_0 * factor);
-                let dense = explorer.covariance().dense();
-                assert!(
-                    blockdiag_close(&dense, &want, dims, k),
-                    "{schedule:?} at k = {kk} (dims {dims}, kernels {k})"
-                );
-                check_eigen_form(explorer.covariance()).unwrap();
-            }
-        }
-    }
-}
-
-/// beta_k / beta_0 as the paper and the benchmark write it.
-fn paper_factor(schedule: &Schedule, k: f64) -> f64 {
-    match *schedule {
-        Schedule::Constant => 1.0,
-        Schedule::Tanh { center, width } => (1.0 - ((k - center) / width).tanh()) / 2.0,
-        Schedule::Hyperbolic { c } => c / (c + k),
-    }
-}
-
-/// `dense` is blockdiag(block, ..., block) to 1e-9 of the block's largest entry.
-fn blockdiag_close(dense: &DMatrix<f64>, block: &DMatrix<f64>, dims: usize, k: usize) -> bool {
-    let want = DMatrix::from_fn(dims * k, dims * k, |i, j| {
-        if i / k == j / k {
-            block[(i % k, j % k)]
-        } else {
-            0.0
-        }
-    });
-    let err = (dense - &want).amax();
-    err <= 1e-9 * block.amax().max(f64::MIN_POSITIVE) || (block.amax() < 1e-300 && err == 0.0)
-}
-
 /// The shrunk case that found the null-space bug: 2 kernels, 1 sample with
 /// phi = (1/2, 1/2), so G = w phi phi^T has rank 1. The rollouts inform
 /// only theta_1 + theta_2; the step must be the projection of eps onto
@@ -1009,43 +548,9 @@ fn rank_one_gram_moves_along_phi_only() {
     );
     // The same through the solver directly: an exactly singular system.
     let a = DMatrix::from_row_slice(2, 2, &[0.005, 0.005, 0.005, 0.005]);
-    let x = psearch::linalg::solve_psd(&a, &(&a * &eps), "a").unwrap();
+    let x = psearch_core::linalg::solve_psd(&a, &(&a * &eps), "a").unwrap();
     assert!(
         max_diff(&x, &want) <= 1e-12,
         "solve_psd: {x} vs the minimum-norm {want}"
     );
-}
-
-/// The shrunk case that found the overflow bug: three finite rewards whose
-/// linear sum overflows. Q_t stays finite in log space and neither Eq. (4)
-/// nor Eq. (8) notices the scale.
-#[test]
-fn overflowing_reward_sums_keep_their_weight() {
-    let rewards = [0.7265829208056922, 0.5575652364899376, 0.8717467428430925];
-    let c = 0.5 * f64::MAX;
-    let scaled: Vec<f64> = rewards.iter().map(|r| r * c).collect();
-    assert!(scaled.iter().all(|r| r.is_finite()) && scaled.iter().sum::<f64>().is_infinite());
-    let log_q = Rewards::Linear(scaled.clone()).log_q(0).unwrap();
-    for (t, l) in log_q.iter().enumerate() {
-        let want = rewards[t..].iter().sum::<f64>().ln() + c.ln();
-        assert!(
-            (l - want).abs() <= 1e-12 * want,
-            "log Q_{t} = {l}, want {want}"
-        );
-    }
-    let cov = Covariance::diagonal(1, 1, DVector::from_element(1, 0.1)).unwrap();
-    let theta = DVector::zeros(1);
-    let runs = vec![
-        (DVector::from_element(1, 2.0), rewards.to_vec()),
-        (DVector::from_element(1, -1.0), vec![0.2; 3]),
-    ];
-    let plain = plain_rollouts(&cov, &runs, |r| Rewards::Linear(r.to_vec()));
-    let huge = plain_rollouts(&cov, &runs, |r| {
-        Rewards::Linear(r.iter().map(|v| v * c).collect())
-    });
-    let [a, b] = [&plain, &huge].map(|rs| {
-        let refs: Vec<&Rollout> = rs.iter().collect();
-        lower_bound_eigenvalues(&cov, &theta, &refs).expect("rewarded rollouts")
-    });
-    assert!(max_diff(&a, &b) <= 1e-12 * a.amax(), "Eq. (6): {a} vs {b}");
 }

@@ -6,45 +6,17 @@
 //! its inverse by nalgebra's LU), and tolerances are multiples of the
 //! standard error that the sample count gives.
 
-use psearch::{BuildContext, LoopSettings};
-use std::path::Path;
-
-use psearch::explorers::{
-    CorrelatedConfig, DiagonalAdaptiveConfig, DiagonalConstantConfig, EigenLambdaConfig, Schedule,
-    second_difference, smoothness_metric,
+use nalgebra::{DMatrix, DVector};
+use psearch_core::{
+    AdaptContext, BuildContext, BuildOptions, Covariance, Explorer, ExplorerConfig, LoopSettings,
+    PolicyConfig, PolicyRepresentation, Rewards, Rollout, rollout_rng,
 };
-use psearch::nalgebra::{DMatrix, DVector};
-use psearch::policies::{Ijspeert, IjspeertConfig};
-use psearch::{
-    AdaptContext, BuildOptions, Covariance, Experiment, Explorer, ExplorerConfig, Outcome,
-    PolicyRepresentation, Rewards, Rollout, rollout_rng,
+use psearch_explorers::{
+    CorrelatedConfig, DiagonalAdaptiveConfig, DiagonalConstantConfig, EigenExplorer,
+    EigenLambdaConfig, Rule, Schedule, second_difference, smoothness_metric,
 };
-
-/// The paper's A2: (n+2) x n, column j holds 1, -2, 1 in rows j, j+1, j+2.
-fn a2(n: usize) -> DMatrix<f64> {
-    DMatrix::from_fn(n + 2, n, |i, j| match i as i64 - j as i64 {
-        0 | 2 => 1.0,
-        1 => -2.0,
-        _ => 0.0,
-    })
-}
-
-fn r(n: usize) -> DMatrix<f64> {
-    let a = a2(n);
-    a.transpose() * a
-}
-
-/// The benchmark's primitive (10 kernels, dt 0.005, T 1, y0 0, G 1), or the
-/// same with other kernels / dimensions.
-fn ijspeert(dims: usize, k: usize) -> Ijspeert {
-    let cfg = IjspeertConfig {
-        kernels: k,
-        start: Some(vec![0.0; dims]),
-        goal: Some(vec![1.0; dims]),
-        ..Default::default()
-    };
-    Ijspeert::new(&cfg, &BuildOptions::default()).unwrap()
-}
+use psearch_policies::Ijspeert;
+use psearch_test_support::{a2, bits, config_table, experiment, ijspeert, r, rollout};
 
 fn draws(explorer: &dyn Explorer, seed: u64, n: usize) -> Vec<DVector<f64>> {
     let p = explorer.covariance().n_params();
@@ -274,16 +246,13 @@ fn correlated_noise_makes_smoother_primitive_trajectories() {
 // 9. The sampled covariance is the configured one
 // ---------------------------------------------------------------------------
 
-fn workspace() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 /// A shipped experiment's name, policy and explorer.
 type Shipped = (String, Box<dyn PolicyRepresentation>, Box<dyn Explorer>);
 
-/// The explorer of each shipped Fig. 3 experiment, with its policy.
+/// The explorer of each shipped Fig. 3 experiment, with its policy (their
+/// `[policy]` and `[explorer]` tables, built as the loader builds them).
 fn shipped() -> Vec<Shipped> {
-    let dir = workspace().join("experiments/fig3");
+    let dir = experiment("fig3");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -293,15 +262,16 @@ fn shipped() -> Vec<Shipped> {
         .iter()
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .map(|path| {
-            let loaded = Experiment::load(path, &[]).unwrap();
-            let policy = loaded.experiment.build_policy(&loaded.context).unwrap();
-            let explorer = loaded
-                .experiment
-                .explorer
-                .build(
-                    &BuildContext::new(&loaded.context, &LoopSettings::DEFAULT)
-                        .with_policy(policy.as_ref()),
-                )
+            let options = BuildOptions {
+                base_dir: dir.clone(),
+                ..Default::default()
+            };
+            let ctx = BuildContext::new(&options, &LoopSettings::DEFAULT);
+            let policy = config_table::<Box<dyn PolicyConfig>>(path, "policy")
+                .build(&ctx)
+                .unwrap();
+            let explorer = config_table::<Box<dyn ExplorerConfig>>(path, "explorer")
+                .build(&ctx.with_policy(policy.as_ref()))
                 .unwrap();
             (
                 path.file_stem().unwrap().to_string_lossy().into_owned(),
@@ -328,15 +298,7 @@ fn adapted(mut explorer: Box<dyn Explorer>, rounds: usize) -> Box<dyn Explorer> 
                 // Reward the rollouts whose first and last weights moved least.
                 let r =
                     (-(eps[0].powi(2) + eps[n - 1].powi(2)) / (1.0 + cov.lambda().amax())).exp();
-                Rollout::new(
-                    j,
-                    &theta + eps,
-                    true,
-                    Outcome::new(Rewards::Linear(vec![r, 0.5 * r])),
-                    2,
-                    cov.clone(),
-                )
-                .unwrap()
+                rollout(j, &theta + eps, Rewards::Linear(vec![r, 0.5 * r]), &cov)
             })
             .collect();
         let refs: Vec<&Rollout> = rollouts.iter().collect();
@@ -529,18 +491,13 @@ fn covariance_sample_matches_psi_lambda_psi_t() {
         Covariance::eigen(1, k, std::sync::Arc::new(vec![psi.clone()]), lambda.clone()).unwrap();
     let want = &psi * DMatrix::from_diagonal(&lambda) * psi.transpose();
     assert!((cov.dense() - &want).amax() <= 1e-12 * want.amax());
-    let explorer =
-        psearch::explorers::EigenExplorer::new(cov, psearch::explorers::Rule::Constant).unwrap();
+    let explorer = EigenExplorer::new(cov, Rule::Constant).unwrap();
     check_covariance("hand-made eigen form", &explorer, 20_000);
 }
 
 // ---------------------------------------------------------------------------
 // 10. Reproducibility
 // ---------------------------------------------------------------------------
-
-fn bits(v: &DVector<f64>) -> Vec<u64> {
-    v.iter().map(|x| x.to_bits()).collect()
-}
 
 #[test]
 fn same_seed_same_eps_other_rollouts_other_streams() {
@@ -589,36 +546,4 @@ fn same_seed_same_eps_other_rollouts_other_streams() {
             }
         }
     }
-}
-
-/// The whole loop: the same seed gives bit-identical runs, another seed a
-/// different one.
-#[test]
-fn runs_are_reproducible_from_the_seed() {
-    let path = workspace().join("experiments/fig3/correlated-updating.toml");
-    let run = |seed: u64| {
-        let loaded =
-            Experiment::load(&path, &["rollouts=40".into(), format!("seed={seed}")]).unwrap();
-        let mut learner = loaded.experiment.build(&loaded.context).unwrap();
-        let record = learner.run(&mut ()).unwrap();
-        let returns: Vec<u64> = record.returns.iter().map(|r| r.to_bits()).collect();
-        (
-            returns,
-            bits(&record.final_theta),
-            learner
-                .rollouts()
-                .iter()
-                .map(|r| bits(&r.theta))
-                .collect::<Vec<_>>(),
-        )
-    };
-    let a = run(3);
-    let b = run(3);
-    assert_eq!(a, b, "same seed, different runs");
-    let c = run(4);
-    assert_ne!(a.0[1..], c.0[1..], "another seed gave the same returns");
-    assert_eq!(
-        a.0[0], c.0[0],
-        "rollout 0 is the initial mean, whatever the seed"
-    );
 }
