@@ -13,10 +13,13 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 use psearch_core::weighting::CostMapping;
-use psearch_core::{AdaptContext, Covariance, Explorer, Outcome, Rewards, Rollout};
-use psearch_explorers::PiBbCovariance;
+use psearch_core::{
+    AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, Outcome, Rewards, Rollout,
+};
+use psearch_explorers::{PiBbCovariance, PiBbCovarianceConfig};
 use psearch_test_support::{
-    cost_mapping as mapping, cost_of, expected_probabilities, orthonormal, proptest_config,
+    cost_mapping as mapping, cost_of, expected_probabilities, ijspeert, orthonormal,
+    proptest_config, r_inverse,
 };
 
 /// One adaptation: the mean before it, and the reused theta_k with their returns.
@@ -254,5 +257,48 @@ fn pi_bb_covariance_by_hand() {
             (lb.min() - 0.68056171750003).abs() < 1e-14 && lb.max() == 1.2,
             "{lb}"
         );
+    }
+}
+
+/// The config's two starts: `variance` gives Sigma_0 = variance I, held with
+/// explicit identity eigenvectors (so PoWER's `weights = "auto"` sees a full
+/// Sigma from the first rollout on); `beta_0` gives beta_0 R^-1 (R built
+/// here). Both or neither is an error naming `variance`.
+#[test]
+fn config_starts_from_variance_times_identity_or_beta_r_inverse() {
+    let (dims, k) = (2, 5);
+    let policy = ijspeert(dims, k);
+    let ctx = BuildContext::standalone().with_policy(&policy);
+    let config = |variance, beta_0| PiBbCovarianceConfig {
+        variance,
+        beta_0,
+        h: 10.0,
+        cost: CostMapping::NegLog,
+        learning_rate: 1.0,
+        clamp: [0.01, 10.0],
+    };
+    let iso = config(Some(3.0), None).build(&ctx).unwrap();
+    let cov = iso.covariance();
+    assert!(!cov.is_diagonal());
+    for d in 0..dims {
+        assert_eq!(cov.psi(d).unwrap(), &DMatrix::identity(k, k));
+    }
+    assert_eq!(cov.lambda(), &DVector::from_element(dims * k, 3.0));
+
+    let smooth = config(None, Some(200.0)).build(&ctx).unwrap();
+    let dense = smooth.covariance().dense();
+    let want = r_inverse(k) * 200.0;
+    for d in 0..dims {
+        let block = dense.view((d * k, d * k), (k, k));
+        assert!((block - &want).amax() <= 1e-9 * want.amax(), "block {d}");
+    }
+    assert_eq!(dense.view((0, k), (k, k)).amax(), 0.0);
+
+    for (v, b) in [(Some(1.0), Some(1.0)), (None, None)] {
+        let Err(e) = config(v, b).build(&ctx) else {
+            panic!("{v:?}, {b:?}: built");
+        };
+        let e = e.to_string();
+        assert!(e.starts_with("variance:") && e.contains("beta_0"), "{e}");
     }
 }
