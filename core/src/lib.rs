@@ -1,5 +1,5 @@
 //! psearch-core: the traits that policies, explorers, updaters and tasks
-//! implement, the episodic loop that composes them, and PoWER.
+//! implement, the episodic loop that composes them, a run's journal and files.
 //!
 //! The loop is one dynamic call per rollout per component; everything inside a
 //! rollout (integration, rewards, per-step sums) is concrete code.
@@ -19,8 +19,7 @@ pub mod rollout;
 pub mod traits;
 /// Desired trajectories and the kinematics tasks report of them.
 pub mod trajectory;
-#[allow(missing_docs)] // documented in its own crate once it moves out of core
-pub mod updaters;
+pub mod weighting;
 
 pub use config::{
     BuildContext, BuildOptions, Experiment, ExplorerConfig, LoadedExperiment, PolicyConfig,
