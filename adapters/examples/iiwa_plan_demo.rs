@@ -1,9 +1,9 @@
 //! Plans a demonstration's DMP reproduction for the iiwa and prints the
 //! operator's summary (no robot needed):
 //! `cargo run -p psearch-adapters --example iiwa_plan_demo -- experiments/iiwa/ball-in-cup-virtual.toml`
-use psearch_adapters::iiwa::IiwaTaskConfig;
 use psearch_adapters::iiwa::config::DEFAULT_NOMINAL_POSTURE_DEG;
 use psearch_adapters::iiwa::kinematics::{Chain, joints_from_deg};
+use psearch_adapters::iiwa::{IiwaSettings, IiwaTaskConfig};
 use psearch_core::nalgebra::Vector3;
 use psearch_core::{BuildOptions, PolicyConfig};
 
@@ -30,11 +30,12 @@ fn main() {
         toml::Value::Table(t).try_into().expect("task")
     };
     task.address = "127.0.0.1:30001".into();
-    let mut s = task.validate(false).expect("valid");
-    if std::env::args().nth(2).as_deref() == Some("--relaxed") {
-        s.limits.acceleration_limit = 1e3;
-        s.limits.velocity_fraction = 1.0;
+    let mode = std::env::args().nth(2);
+    if matches!(mode.as_deref(), Some("--relaxed" | "--scan")) {
+        task.safety.acceleration_limit_rad_s2 = 1e3;
+        task.safety.velocity_fraction = 1.0;
     }
+    let s = IiwaSettings::new(&task, &BuildOptions::default()).expect("valid");
     let chain = Chain::new(Vector3::from(task.tool_offset_m));
     println!(
         "nominal tool point {:?}",
@@ -45,9 +46,7 @@ fn main() {
             .as_slice()
     );
     let traj = policy.rollout(&policy.initial_theta()).expect("rollout");
-    if std::env::args().nth(2).as_deref() == Some("--scan") {
-        s.limits.acceleration_limit = 1e3;
-        s.limits.velocity_fraction = 1.0;
+    if mode.as_deref() == Some("--scan") {
         let y0 = (traj.positions[(0, 0)], traj.positions[(0, 1)]);
         for q2 in [-20.0, -10.0, 0.0, 5.0, 10.0, 15.0] {
             for b in [60.0, 70.0, 80.0, 90.0, 100.0, 110.0] {
@@ -55,12 +54,12 @@ fn main() {
                 if q2 + b > 105.0 {
                     continue;
                 }
-                let mut g = s.geometry.clone();
+                let mut g = s.geometry().clone();
                 g.nominal = joints_from_deg(&nominal);
                 let t = chain.tool(&g.nominal).translation.vector;
                 g.origin = Vector3::new(t.x - y0.0, 0.0, t.z - y0.1);
-                match psearch_adapters::iiwa::plan::plan(&traj, &g, &s.limits, s.period)
-                    .and_then(|p| psearch_adapters::iiwa::plan::check(&p, &g.chain, &s.limits))
+                match psearch_adapters::iiwa::plan::plan(&traj, &g, s.limits(), s.period())
+                    .and_then(|p| psearch_adapters::iiwa::plan::check(&p, &g.chain, s.limits()))
                 {
                     Ok(r) => println!(
                         "{nominal:?} tool ({:.3}, {:.3}) peak v share {:.2} peak acc {:.2} A6 range {:.1}..{:.1}",
@@ -80,10 +79,10 @@ fn main() {
         }
         return;
     }
-    let p = psearch_adapters::iiwa::plan::plan(&traj, &s.geometry, &s.limits, s.period);
+    let p = psearch_adapters::iiwa::plan::plan(&traj, s.geometry(), s.limits(), s.period());
     match p {
         Err(r) => println!("{r}"),
-        Ok(p) => match psearch_adapters::iiwa::plan::check(&p, &s.geometry.chain, &s.limits) {
+        Ok(p) => match psearch_adapters::iiwa::plan::check(&p, &s.geometry().chain, s.limits()) {
             Ok(r) => println!("{}", r.summary(None)),
             Err(r) => println!("{r}"),
         },

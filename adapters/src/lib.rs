@@ -12,5 +12,5 @@ pub mod iiwa;
 /// like the facade's `link_components`.
 #[doc(hidden)]
 pub fn link() -> usize {
-    std::hint::black_box(iiwa::IiwaTaskConfig::validate as fn(&_, bool) -> _) as usize
+    std::hint::black_box(iiwa::IiwaSettings::new as fn(&_, &_) -> _) as usize
 }

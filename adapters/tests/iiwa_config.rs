@@ -117,7 +117,7 @@ fn the_shipped_initial_policies_pass_the_safety_gate() {
             .plan(&traj)
             .unwrap_or_else(|r| panic!("{}: {r}", f.display()));
         // It starts at the nominal posture: no PTP needed on the virtual robot.
-        let nominal = task.settings().geometry.nominal;
+        let nominal = task.settings().geometry().nominal;
         assert!(
             (plan.joints[0] - nominal).amax() < 1e-3,
             "{}",
@@ -167,10 +167,49 @@ fn build_err(text: &str, assume_yes: bool) -> String {
         assume_yes,
         ..Default::default()
     };
-    match cfg.build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&Stub(2))) {
+    let ctx = BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&Stub(2));
+    let built = match cfg.build(&ctx) {
         Ok(_) => String::new(),
         Err(e) => e.to_string(),
-    }
+    };
+    // `psearch check` (validate) reports exactly what building reports.
+    let validated = match cfg.validate(&ctx) {
+        Ok(()) => String::new(),
+        Err(e) => e.to_string(),
+    };
+    assert_eq!(validated, built, "{text}");
+    built
+}
+
+#[test]
+fn validating_checks_without_connecting_to_the_robot() {
+    // A KST server that would see any connection attempt.
+    let server = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    server.set_nonblocking(true).unwrap();
+    let text = format!(
+        "type = \"iiwa\"\naddress = \"{}\"\n",
+        server.local_addr().unwrap()
+    );
+    let cfg: Box<dyn TaskConfig> = toml::from_str::<toml::Value>(&text)
+        .unwrap()
+        .try_into()
+        .unwrap();
+    let options = BuildOptions {
+        assume_yes: true,
+        ..Default::default()
+    };
+    let ctx = BuildContext::new(&options, &LoopSettings::DEFAULT);
+    cfg.validate(&ctx.with_policy(&Stub(2))).unwrap();
+    let e = cfg.validate(&ctx.with_policy(&Stub(3))).unwrap_err();
+    assert!(e.to_string().contains("expected 2, got 3"), "{e}");
+    // Building does not connect either: the first rollout does.
+    drop(cfg.build(&ctx.with_policy(&Stub(2))).unwrap());
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    assert_eq!(
+        server.accept().err().map(|e| e.kind()),
+        Some(std::io::ErrorKind::WouldBlock),
+        "something connected"
+    );
 }
 
 #[test]

@@ -177,7 +177,12 @@ fn client(addr: std::net::SocketAddr) -> KstClient {
         reply: Duration::from_millis(300),
         ptp_margin: Duration::from_millis(300),
     };
-    KstClient::connect(addr, t, Envelope::iiwa7(5f64.to_radians(), 0.5, 0.005)).unwrap()
+    KstClient::connect(
+        addr,
+        t,
+        Envelope::iiwa7(5f64.to_radians(), 0.5, 0.005).unwrap(),
+    )
+    .unwrap()
 }
 
 #[test]

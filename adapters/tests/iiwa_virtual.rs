@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use psearch_adapters::iiwa::kinematics::{Joints, joints_from_deg};
 use psearch_adapters::iiwa::reward::Announcement;
-use psearch_adapters::iiwa::{Faults, SimOptions, TargetCamera};
+use psearch_adapters::iiwa::{Faults, IiwaError, SimOptions, TargetCamera};
 use psearch_core::{Rewards, Task};
 
 #[test]
@@ -131,7 +131,7 @@ fn ptp_moves_take_the_time_the_speed_implies() {
     let mut c = psearch_adapters::iiwa::client::KstClient::connect(
         sim.addr(),
         Default::default(),
-        psearch_adapters::iiwa::client::Envelope::iiwa7(0.1, 0.5, 0.005),
+        psearch_adapters::iiwa::client::Envelope::iiwa7(0.1, 0.5, 0.005).unwrap(),
     )
     .unwrap();
     c.set_relative_velocity(0.5).unwrap();
@@ -508,12 +508,60 @@ fn the_operator_can_stop_the_run_after_a_fault() {
         nak_at_sample: Some(1),
         ..Default::default()
     });
-    let e = t.execute(&traj, 2).unwrap_err().to_string();
+    let err = t.execute(&traj, 2).unwrap_err();
+    let e = err.to_string();
     assert!(
         e.contains("stopped by the operator after rollout 2") && e.contains("nak"),
         "{e}"
     );
     assert!(!sim.is_servoing());
+    // The robot's refusal reaches the caller with its type.
+    let psearch_core::Error::Source { source, .. } = &err else {
+        panic!("expected Error::Source, got {err:?}")
+    };
+    assert!(
+        matches!(
+            source.downcast_ref::<IiwaError>(),
+            Some(IiwaError::Nak { .. })
+        ),
+        "{source:?}"
+    );
+}
+
+#[test]
+fn a_refused_connection_reaches_the_caller_as_a_typed_iiwa_error() {
+    // A port nobody listens on, and an operator who stops after the fault.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let cfg = config(port, None);
+    let op = operator(0);
+    let mut t = task(&cfg, &op, false);
+    let err = t
+        .execute(&min_jerk(0.05, 0.0, 0.5, 0.6), 3)
+        .expect_err("the operator stops the run");
+    let psearch_core::Error::Source { context, source } = &err else {
+        panic!("expected Error::Source, got {err:?}")
+    };
+    assert_eq!(
+        context,
+        "iiwa: stopped by the operator after rollout 3: reading the joint positions failed"
+    );
+    let iiwa = source
+        .downcast_ref::<IiwaError>()
+        .unwrap_or_else(|| panic!("the source is not an IiwaError: {source:?}"));
+    assert!(
+        matches!(iiwa, IiwaError::Io { .. }) && iiwa.is_connection_fault(),
+        "{iiwa:?}"
+    );
+    assert!(iiwa.to_string().contains(&port.to_string()), "{iiwa}");
+    // The message is the one the run always printed.
+    assert_eq!(err.to_string(), format!("{context}: {iiwa}"));
+    assert_eq!(
+        op.lock().unwrap().asked,
+        ["Continue with the next rollout?"]
+    );
 }
 
 #[test]

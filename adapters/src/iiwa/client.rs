@@ -7,6 +7,9 @@ use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
+use psearch_core::error::check;
+
+use super::config::{checked, in_open_closed};
 use super::error::{IiwaError, Result};
 use super::kinematics::{DOF, Joints, position_limits, velocity_limits};
 use super::protocol::{Command, Reply, parse_reply};
@@ -38,26 +41,48 @@ impl Default for Timeouts {
 
 /// What may go onto the wire: joint positions inside the limits less a
 /// margin, and servo targets at most `max_step` (per joint) from the previous
-/// one.
+/// one. The fields are private: [`Envelope::iiwa7`] checks its arguments,
+/// so the wire guard is never looser than the robot's limits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Envelope {
-    pub lower: Joints,
-    pub upper: Joints,
-    pub max_step: Joints,
+    lower: Joints,
+    upper: Joints,
+    max_step: Joints,
 }
 
 impl Envelope {
-    /// The iiwa 7 envelope: limits less `margin` (rad), steps of at most
-    /// `velocity_fraction` of the velocity limit over one `period` (s).
-    pub fn iiwa7(margin: f64, velocity_fraction: f64, period: f64) -> Self {
+    /// The iiwa 7 envelope: limits less `margin` (rad, in [0, 30] deg),
+    /// steps of at most `velocity_fraction` (in (0, 1]) of the velocity
+    /// limit over one `period` (s, in [0.001, 0.05]).
+    pub fn iiwa7(margin: f64, velocity_fraction: f64, period: f64) -> Result<Self> {
+        checked(check::in_range("margin", margin, 0.0, 30f64.to_radians()))?;
+        in_open_closed("velocity_fraction", velocity_fraction, 0.0, 1.0)?;
+        checked(check::in_range("period", period, 0.001, 0.05))?;
         let lim = position_limits();
-        Envelope {
+        Ok(Envelope {
             lower: lim.map(|l| -(l - margin)),
             upper: lim.map(|l| l - margin),
             max_step: velocity_limits() * (velocity_fraction * period),
-        }
+        })
     }
 
+    /// The smallest angle each joint may be sent (rad).
+    pub fn lower(&self) -> &Joints {
+        &self.lower
+    }
+
+    /// The largest angle each joint may be sent (rad).
+    pub fn upper(&self) -> &Joints {
+        &self.upper
+    }
+
+    /// The largest change of each joint between two servo targets (rad).
+    pub fn max_step(&self) -> &Joints {
+        &self.max_step
+    }
+
+    /// `Ok` when every joint of `q` is finite and inside [lower, upper];
+    /// otherwise the first joint that is not, with its angle.
     pub fn check_position(&self, q: &Joints) -> std::result::Result<(), String> {
         for i in 0..DOF {
             if !q[i].is_finite() || q[i] < self.lower[i] || q[i] > self.upper[i] {
@@ -74,6 +99,8 @@ impl Envelope {
         Ok(())
     }
 
+    /// `Ok` when no joint moves more than [`Envelope::max_step`] from
+    /// `from` to `to`; otherwise the first joint that does.
     pub fn check_step(&self, from: &Joints, to: &Joints) -> std::result::Result<(), String> {
         for i in 0..DOF {
             let step = (to[i] - from[i]).abs();

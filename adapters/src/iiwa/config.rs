@@ -1,4 +1,7 @@
-//! `[task] type = "iiwa"`: the config table, its defaults and its checks.
+//! `[task] type = "iiwa"`: the config table as written, with its defaults.
+//! These are plain data; [`IiwaSettings::new`](super::IiwaSettings::new)
+//! and [`SafetyLimits::new`](super::plan::SafetyLimits::new) check them into
+//! the types that can run.
 //!
 //! ```toml
 //! [task]
@@ -18,17 +21,11 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::time::Duration;
 
-use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::client::{Envelope, Timeouts};
 use super::error::{IiwaError, Result};
-use super::kinematics::{
-    Chain, DOF, IkSettings, POSITION_LIMITS_DEG, joints_from_deg, rotation_rpy,
-};
-use super::plan::{Geometry, SafetyLimits};
+use super::kinematics::DOF;
 
 /// The robot's default address (KST's documented default).
 pub const DEFAULT_ADDRESS: &str = "172.31.1.147:30001";
@@ -59,9 +56,11 @@ fn d_lateness() -> f64 {
     0.05
 }
 
+/// `[task.timeouts]`: how long to wait for the robot (s).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimeoutsConfig {
+    /// Establishing the TCP connection.
     #[serde(default = "TimeoutsConfig::d_connect")]
     pub connect_s: f64,
     /// Every ordinary reply, each servo sample included.
@@ -94,23 +93,34 @@ impl Default for TimeoutsConfig {
     }
 }
 
+/// `[task.safety]`: the safety gate's limits as written (degrees, mm),
+/// unchecked. [`SafetyLimits::new`](super::plan::SafetyLimits::new) checks
+/// them into the limits the gate enforces.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
+    /// Joint targets stay this far inside the position limits (deg), in [0.5, 30].
     #[serde(default = "SafetyConfig::d_margin")]
     pub position_margin_deg: f64,
+    /// Share of each joint's velocity limit a plan may use, in (0, 1].
     #[serde(default = "SafetyConfig::d_half")]
     pub velocity_fraction: f64,
+    /// Joint acceleration limit (rad/s^2); KUKA publishes none.
     #[serde(default = "SafetyConfig::d_acc")]
     pub acceleration_limit_rad_s2: f64,
+    /// Share of the acceleration limit a plan may use, in (0, 1].
     #[serde(default = "SafetyConfig::d_half")]
     pub acceleration_fraction: f64,
+    /// Largest IK position error accepted (mm).
     #[serde(default = "SafetyConfig::d_ik_mm")]
     pub ik_position_tolerance_mm: f64,
+    /// Largest IK orientation error accepted (deg).
     #[serde(default = "SafetyConfig::d_ik_deg")]
     pub ik_orientation_tolerance_deg: f64,
+    /// Lower corner of the box (base frame, m) that elbow, flange and tool stay in.
     #[serde(default = "SafetyConfig::d_min")]
     pub workspace_min_m: [f64; 3],
+    /// Upper corner of that box (base frame, m).
     #[serde(default = "SafetyConfig::d_max")]
     pub workspace_max_m: [f64; 3],
 }
@@ -158,14 +168,21 @@ impl Default for SafetyConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SourceKind {
+    /// JSON datagrams from a tracker (`reward.listen`), optionally
+    /// announced episodes (`reward.announce`).
     Udp,
+    /// `episode-<N>.json` files appearing in `reward.dir`.
     File,
+    /// The operator types the measurement in.
     Manual,
 }
 
+/// `[task.reward]`: where the ball-in-cup measurement comes from and how it
+/// becomes a reward.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RewardConfig {
+    /// Where measurements come from.
     #[serde(default = "RewardConfig::d_source")]
     pub source: SourceKind,
     /// UDP: where measurements arrive.
@@ -232,15 +249,20 @@ pub struct IiwaTaskConfig {
     /// host:port of the KST server.
     #[serde(default = "d_address")]
     pub address: String,
+    /// DirectServo period (s), in [0.001, 0.05].
     #[serde(default = "d_period")]
     pub servo_period_s: f64,
     /// Relative speed of the PTP move to the start, (0, 0.5].
     #[serde(default = "d_rel_vel")]
     pub ptp_relative_velocity: f64,
+    /// The tool point (the cup) in the flange frame (m), at most 0.5 m long.
     #[serde(default = "d_tool")]
     pub tool_offset_m: [f64; 3],
+    /// The base-frame point (m) that the policy path's (0, 0) maps to.
     #[serde(default)]
     pub origin_m: [f64; 3],
+    /// The posture IK pulls the redundancy towards (deg, A1..A7), inside
+    /// the limits less the safety margin.
     #[serde(default = "d_nominal")]
     pub nominal_posture_deg: [f64; DOF],
     /// The constant tool orientation (roll, pitch, yaw in deg); default: the
@@ -260,10 +282,13 @@ pub struct IiwaTaskConfig {
     /// Commanded and measured joints of every episode as CSV.
     #[serde(default)]
     pub joint_log_dir: Option<PathBuf>,
+    /// `[task.timeouts]`.
     #[serde(default)]
     pub timeouts: TimeoutsConfig,
+    /// `[task.safety]`: the safety gate's limits.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// `[task.reward]`: the measurement and the reward.
     #[serde(default)]
     pub reward: RewardConfig,
 }
@@ -289,255 +314,42 @@ impl Default for IiwaTaskConfig {
     }
 }
 
-/// The validated settings: only these can run.
-#[derive(Debug, Clone)]
-pub struct IiwaSettings {
-    pub address: SocketAddr,
-    pub period: f64,
-    pub ptp_relative_velocity: f64,
-    pub geometry: Geometry,
-    pub limits: SafetyLimits,
-    pub envelope: Envelope,
-    pub timeouts: Timeouts,
-    pub confirm_each_rollout: bool,
-    pub realtime: bool,
-    pub max_lateness: Duration,
-    pub joint_log_dir: Option<PathBuf>,
-    pub reward: ValidReward,
+/// A failed [`psearch_core::error::check`] (always an
+/// `Error::InvalidParameter`) as the same key and reason in an
+/// [`IiwaError::Config`].
+pub(crate) fn checked<T>(r: psearch_core::Result<T>) -> Result<T> {
+    r.map_err(|e| match e {
+        psearch_core::Error::InvalidParameter { key, reason } => IiwaError::Config { key, reason },
+        other => IiwaError::config("task", other.to_string()),
+    })
 }
 
-#[derive(Debug, Clone)]
-pub struct ValidReward {
-    pub source: SourceKind,
-    pub listen: Option<SocketAddr>,
-    pub announce: Option<SocketAddr>,
-    pub dir: Option<PathBuf>,
-    pub timeout: Duration,
-    pub alpha: f64,
-    pub success_distance_mm: f64,
-    pub default_t_c_s: Option<f64>,
-}
-
-fn positive(key: &str, v: f64) -> Result<f64> {
-    if v.is_finite() && v > 0.0 {
+/// `low < v <= high`, finite: the one range check psearch_core's `check`
+/// module does not have (its `in_range` is closed).
+pub(crate) fn in_open_closed(key: &str, v: f64, low: f64, high: f64) -> Result<f64> {
+    if v.is_finite() && v > low && v <= high {
         Ok(v)
     } else {
         Err(IiwaError::config(
             key,
-            format!("must be a positive finite number, got {v}"),
+            format!("must be in ({low}, {high}], got {v}"),
         ))
     }
 }
 
-fn fraction(key: &str, v: f64) -> Result<f64> {
-    if v.is_finite() && v > 0.0 && v <= 1.0 {
-        Ok(v)
-    } else {
-        Err(IiwaError::config(
-            key,
-            format!("must be in (0, 1], got {v}"),
-        ))
-    }
-}
-
-fn finite3(key: &str, v: [f64; 3]) -> Result<Vector3<f64>> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(Vector3::from(v))
-    } else {
-        Err(IiwaError::config(key, format!("must be finite, got {v:?}")))
-    }
+/// Three finite coordinates as a vector; the error names the first bad one
+/// (`key[i]`).
+pub(crate) fn finite3(key: &str, v: &[f64; 3]) -> Result<nalgebra::Vector3<f64>> {
+    checked(psearch_core::error::check::all_finite(key, v))
+        .map(nalgebra::Vector3::from_column_slice)
 }
 
 /// An IP:port literal (no name look-ups).
-fn socket_addr(key: &str, s: &str) -> Result<SocketAddr> {
+pub(crate) fn socket_addr(key: &str, s: &str) -> Result<SocketAddr> {
     s.trim().parse().map_err(|_| {
         IiwaError::config(
             key,
             format!("{s:?} is not an IP:port address such as 127.0.0.1:30001"),
         )
     })
-}
-
-impl IiwaTaskConfig {
-    /// Checks every value; errors name the key inside `[task]`.
-    pub fn validate(&self, assume_yes: bool) -> Result<IiwaSettings> {
-        let address = socket_addr("address", &self.address)?;
-        let loopback = address.ip().is_loopback();
-        if assume_yes && !loopback {
-            return Err(IiwaError::config(
-                "address",
-                format!(
-                    "--yes confirms motions unseen: allowed for the virtual robot on loopback only, not {address}"
-                ),
-            ));
-        }
-        if !self.realtime && !loopback {
-            return Err(IiwaError::config(
-                "realtime",
-                format!(
-                    "false streams faster than planned: allowed on loopback only, not {address}"
-                ),
-            ));
-        }
-        let period = self.servo_period_s;
-        if !(period.is_finite() && (0.001..=0.05).contains(&period)) {
-            return Err(IiwaError::config(
-                "servo_period_s",
-                format!("must be in [0.001, 0.05] s, got {period}"),
-            ));
-        }
-        let rel = self.ptp_relative_velocity;
-        if !(rel.is_finite() && rel > 0.0 && rel <= 0.5) {
-            return Err(IiwaError::config(
-                "ptp_relative_velocity",
-                format!("must be in (0, 0.5], got {rel}"),
-            ));
-        }
-        let tool = finite3("tool_offset_m", self.tool_offset_m)?;
-        if tool.norm() > 0.5 {
-            return Err(IiwaError::config(
-                "tool_offset_m",
-                format!("{:.3} m is longer than 0.5 m", tool.norm()),
-            ));
-        }
-        let origin = finite3("origin_m", self.origin_m)?;
-        let s = &self.safety;
-        let margin_deg = s.position_margin_deg;
-        if !(margin_deg.is_finite() && (0.5..=30.0).contains(&margin_deg)) {
-            return Err(IiwaError::config(
-                "safety.position_margin_deg",
-                format!("must be in [0.5, 30] deg, got {margin_deg}"),
-            ));
-        }
-        let lo = finite3("safety.workspace_min_m", s.workspace_min_m)?;
-        let hi = finite3("safety.workspace_max_m", s.workspace_max_m)?;
-        if (0..3).any(|i| lo[i] >= hi[i]) {
-            return Err(IiwaError::config(
-                "safety.workspace_max_m",
-                format!(
-                    "must exceed workspace_min_m in x, y and z: {:?} vs {:?}",
-                    s.workspace_max_m, s.workspace_min_m
-                ),
-            ));
-        }
-        let limits = SafetyLimits {
-            position_margin: margin_deg.to_radians(),
-            velocity_fraction: fraction("safety.velocity_fraction", s.velocity_fraction)?,
-            acceleration_limit: positive(
-                "safety.acceleration_limit_rad_s2",
-                s.acceleration_limit_rad_s2,
-            )?,
-            acceleration_fraction: fraction(
-                "safety.acceleration_fraction",
-                s.acceleration_fraction,
-            )?,
-            ik_position_tolerance: positive(
-                "safety.ik_position_tolerance_mm",
-                s.ik_position_tolerance_mm,
-            )? * 1e-3,
-            ik_orientation_tolerance: positive(
-                "safety.ik_orientation_tolerance_deg",
-                s.ik_orientation_tolerance_deg,
-            )?
-            .to_radians(),
-            workspace_min: lo,
-            workspace_max: hi,
-        };
-        for (i, &a) in self.nominal_posture_deg.iter().enumerate() {
-            if !(a.is_finite() && a.abs() <= POSITION_LIMITS_DEG[i] - margin_deg) {
-                return Err(IiwaError::config(
-                    "nominal_posture_deg",
-                    format!(
-                        "A{} = {a} deg is outside the limit less the margin (+/-{} deg)",
-                        i + 1,
-                        POSITION_LIMITS_DEG[i] - margin_deg
-                    ),
-                ));
-            }
-        }
-        let nominal = joints_from_deg(&self.nominal_posture_deg);
-        let chain = Chain::new(tool);
-        let orientation = match self.orientation_rpy_deg {
-            Some(rpy) => {
-                let r = finite3("orientation_rpy_deg", rpy)?;
-                rotation_rpy([r.x.to_radians(), r.y.to_radians(), r.z.to_radians()])
-            }
-            None => chain.flange(&nominal).rotation,
-        };
-        let orientation: UnitQuaternion<f64> = orientation;
-        let t = &self.timeouts;
-        let timeouts = Timeouts {
-            connect: Duration::from_secs_f64(
-                positive("timeouts.connect_s", t.connect_s)?.min(600.0),
-            ),
-            reply: Duration::from_secs_f64(positive("timeouts.reply_s", t.reply_s)?.min(600.0)),
-            ptp_margin: Duration::from_secs_f64(
-                positive("timeouts.ptp_margin_s", t.ptp_margin_s)?.min(3600.0),
-            ),
-        };
-        let max_lateness =
-            Duration::from_secs_f64(positive("max_lateness_s", self.max_lateness_s)?.min(10.0));
-        let r = &self.reward;
-        let listen = match r.source {
-            SourceKind::Udp => Some(socket_addr("reward.listen", &r.listen)?),
-            _ => None,
-        };
-        let announce = match (&r.announce, r.source) {
-            (Some(a), SourceKind::Udp) => Some(socket_addr("reward.announce", a)?),
-            (Some(_), _) => {
-                return Err(IiwaError::config(
-                    "reward.announce",
-                    "needs source = \"udp\"",
-                ));
-            }
-            (None, _) => None,
-        };
-        if r.source == SourceKind::File && r.dir.is_none() {
-            return Err(IiwaError::config(
-                "reward.dir",
-                "source = \"file\" needs the folder of the episode files",
-            ));
-        }
-        if let Some(t) = r.default_t_c_s
-            && !(t.is_finite() && t >= 0.0)
-        {
-            return Err(IiwaError::config(
-                "reward.default_t_c_s",
-                format!("must be a time >= 0, got {t}"),
-            ));
-        }
-        let reward = ValidReward {
-            source: r.source,
-            listen,
-            announce,
-            dir: r.dir.clone(),
-            timeout: Duration::from_secs_f64(
-                positive("reward.timeout_s", r.timeout_s)?.min(3600.0),
-            ),
-            alpha: positive("reward.alpha_per_mm2", r.alpha_per_mm2)?,
-            success_distance_mm: positive("reward.success_distance_mm", r.success_distance_mm)?,
-            default_t_c_s: r.default_t_c_s,
-        };
-        let envelope = Envelope::iiwa7(limits.position_margin, limits.velocity_fraction, period);
-        Ok(IiwaSettings {
-            address,
-            period,
-            ptp_relative_velocity: rel,
-            geometry: Geometry {
-                chain,
-                origin,
-                orientation,
-                nominal,
-                ik: IkSettings::default(),
-            },
-            limits,
-            envelope,
-            timeouts,
-            confirm_each_rollout: self.confirm_each_rollout,
-            realtime: self.realtime,
-            max_lateness,
-            joint_log_dir: self.joint_log_dir.clone(),
-            reward,
-        })
-    }
 }

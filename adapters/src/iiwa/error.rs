@@ -84,12 +84,44 @@ impl IiwaError {
 }
 
 impl From<IiwaError> for psearch_core::Error {
+    /// A config error becomes `Error::InvalidParameter` with the same key
+    /// and reason; every other error becomes `Error::Source` with context
+    /// `"iiwa"`, so a caller can `downcast_ref::<IiwaError>()` its source.
     fn from(e: IiwaError) -> Self {
         match e {
             IiwaError::Config { key, reason } => psearch_core::Error::param(key, reason),
-            other => psearch_core::Error::Task(format!("iiwa: {other}")),
+            other => psearch_core::Error::with_source("iiwa", other),
         }
     }
 }
 
 pub type Result<T, E = IiwaError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::IiwaError;
+
+    #[test]
+    fn robot_errors_convert_with_their_type_and_config_errors_with_their_key() {
+        let nak = IiwaError::Nak {
+            peer: "127.0.0.1:30001".into(),
+            command: "jRelVel".into(),
+        };
+        let text = format!("iiwa: {nak}");
+        let e: psearch_core::Error = nak.into();
+        assert_eq!(e.to_string(), text);
+        let psearch_core::Error::Source { context, source } = &e else {
+            panic!("{e:?}")
+        };
+        assert_eq!(context, "iiwa");
+        assert!(matches!(
+            source.downcast_ref::<IiwaError>(),
+            Some(IiwaError::Nak { .. })
+        ));
+        let e: psearch_core::Error = IiwaError::config("servo_period_s", "too long").into();
+        assert!(matches!(
+            &e,
+            psearch_core::Error::InvalidParameter { key, .. } if key == "servo_period_s"
+        ));
+    }
+}

@@ -17,11 +17,13 @@ pub mod operator;
 pub mod plan;
 pub mod protocol;
 pub mod reward;
+pub mod settings;
 pub mod sim;
 pub mod task;
 
 pub use config::IiwaTaskConfig;
 pub use error::IiwaError;
 pub use operator::{AutoOperator, Operator, ScriptedOperator, TerminalOperator};
+pub use settings::IiwaSettings;
 pub use sim::{Camera, ExecutedMotion, Faults, Observation, SimHandle, SimOptions, TargetCamera};
 pub use task::IiwaTask;

@@ -4,26 +4,32 @@ use std::io::Write;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use psearch_core::{BuildContext, Outcome, Rewards, Task, TaskConfig, Trajectory};
+use psearch_core::{BuildContext, BuildOptions, Outcome, Rewards, Task, TaskConfig, Trajectory};
 use serde_json::json;
 
 use super::client::KstClient;
-use super::config::{IiwaSettings, IiwaTaskConfig, SourceKind};
+use super::config::{IiwaTaskConfig, SourceKind};
 use super::error::{IiwaError, Result};
 use super::kinematics::{DOF, Joints};
 use super::operator::{AutoOperator, Operator, TerminalOperator};
 use super::plan::{self, JointPlan, PlanReport, PtpPlan, Refusal};
 use super::reward::{FileSource, Measurement, Received, Source, UdpSource};
+use super::settings::IiwaSettings;
 
 /// What the servo loop saw.
 #[derive(Debug, Clone, Default)]
 pub struct MotionLog {
+    /// Whether a PTP move to the start came first.
     pub ptp: bool,
     /// Seconds since the start of servoing when each reply came back.
     pub times_s: Vec<f64>,
+    /// The servo targets sent, in order (rad).
     pub commanded: Vec<Joints>,
+    /// The joints the robot measured in its reply to each target (rad).
     pub measured: Vec<Joints>,
+    /// The largest |commanded - measured| over all joints and samples (rad).
     pub max_tracking_error_rad: f64,
+    /// How far the latest sample went out behind its schedule (s).
     pub max_lateness_s: f64,
 }
 
@@ -83,7 +89,9 @@ fn failed(steps: usize, measurement: serde_json::Value) -> Outcome {
     }
 }
 
-/// The iiwa 7 R800 over KST.
+/// The iiwa 7 R800 over KST: one rollout plans, gates, confirms, moves and
+/// measures (see [`Task::execute`]). The connection and the reward source
+/// open on first use and are kept between rollouts.
 pub struct IiwaTask {
     settings: IiwaSettings,
     operator: Box<dyn Operator>,
@@ -106,7 +114,9 @@ impl IiwaTask {
         }
     }
 
-    /// Validates `config` (relative paths against `base_dir`) and builds the task.
+    /// Validates `config` (relative paths against `base_dir`) and builds the
+    /// task; `assume_yes` is `--yes` (loopback only), `dry_run` goes through
+    /// everything but the motion. Nothing connects until the first rollout.
     pub fn from_config(
         config: &IiwaTaskConfig,
         base_dir: &Path,
@@ -114,17 +124,19 @@ impl IiwaTask {
         dry_run: bool,
         operator: Box<dyn Operator>,
     ) -> Result<Self> {
-        let mut s = config.validate(assume_yes)?;
-        s.joint_log_dir = s
-            .joint_log_dir
-            .map(|d| if d.is_absolute() { d } else { base_dir.join(d) });
-        s.reward.dir = s
-            .reward
-            .dir
-            .map(|d| if d.is_absolute() { d } else { base_dir.join(d) });
-        Ok(Self::new(s, operator, dry_run))
+        let options = BuildOptions {
+            base_dir: base_dir.to_path_buf(),
+            assume_yes,
+            dry_run,
+        };
+        Ok(Self::new(
+            IiwaSettings::new(config, &options)?,
+            operator,
+            dry_run,
+        ))
     }
 
+    /// The validated settings the task runs with.
     pub fn settings(&self) -> &IiwaSettings {
         &self.settings
     }
@@ -132,8 +144,8 @@ impl IiwaTask {
     /// Plans and gates a trajectory (no robot needed).
     pub fn plan(&self, traj: &Trajectory) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
         let s = &self.settings;
-        let p = plan::plan(traj, &s.geometry, &s.limits, s.period)?;
-        let report = plan::check(&p, &s.geometry.chain, &s.limits)?;
+        let p = plan::plan(traj, s.geometry(), s.limits(), s.period())?;
+        let report = plan::check(&p, &s.geometry().chain, s.limits())?;
         Ok((p, report))
     }
 
@@ -141,9 +153,9 @@ impl IiwaTask {
         if self.client.is_none() {
             let s = &self.settings;
             self.client = Some(KstClient::connect(
-                s.address,
-                s.timeouts,
-                s.envelope.clone(),
+                s.address(),
+                s.timeouts(),
+                s.envelope().clone(),
             )?);
         }
         self.client
@@ -153,18 +165,18 @@ impl IiwaTask {
 
     fn source(&mut self) -> Result<&mut Source> {
         if self.source.is_none() {
-            let r = &self.settings.reward;
-            let src = match r.source {
+            let r = self.settings.reward();
+            let src = match r.source() {
                 SourceKind::Udp => {
                     let listen = r
-                        .listen
+                        .listen()
                         .ok_or_else(|| IiwaError::config("reward.listen", "missing"))?;
-                    Source::Udp(UdpSource::bind(listen, r.announce)?)
+                    Source::Udp(UdpSource::bind(listen, r.announce())?)
                 }
                 SourceKind::File => Source::File(FileSource {
                     dir: r
-                        .dir
-                        .clone()
+                        .dir()
+                        .map(Path::to_path_buf)
                         .ok_or_else(|| IiwaError::config("reward.dir", "missing"))?,
                 }),
                 SourceKind::Manual => Source::Manual,
@@ -186,7 +198,7 @@ impl IiwaTask {
         err: IiwaError,
         log: Option<&MotionLog>,
     ) -> psearch_core::Result<Outcome> {
-        let wait = self.settings.timeouts.reply.min(Duration::from_secs(1));
+        let wait = self.settings.timeouts().reply.min(Duration::from_secs(1));
         let stopped = match self.client.as_mut() {
             Some(c) if c.is_servoing() => c.abort_servo(wait),
             _ => true,
@@ -219,9 +231,11 @@ impl IiwaTask {
         );
         self.operator.inform(&message);
         if !self.operator.confirm("Continue with the next rollout?") {
-            return Err(psearch_core::Error::Task(format!(
-                "iiwa: stopped by the operator after rollout {rollout}: {stage} failed: {err}"
-            )));
+            // The robot's error stays typed: a caller can downcast the source.
+            return Err(psearch_core::Error::with_source(
+                format!("iiwa: stopped by the operator after rollout {rollout}: {stage} failed"),
+                err,
+            ));
         }
         let mut m = json!({
             "episode": rollout,
@@ -237,8 +251,8 @@ impl IiwaTask {
     }
 
     fn stream(&mut self, plan: &JointPlan, start: &Joints, log: &mut MotionLog) -> Result<()> {
-        let realtime = self.settings.realtime;
-        let max_late = self.settings.max_lateness;
+        let realtime = self.settings.realtime();
+        let max_late = self.settings.max_lateness();
         let period = plan.period;
         let client = self.client()?;
         client.start_servo(start)?;
@@ -279,7 +293,7 @@ impl IiwaTask {
         rejected: Vec<String>,
         base: serde_json::Value,
     ) -> Outcome {
-        let r = &self.settings.reward;
+        let r = self.settings.reward();
         let steps = traj.steps();
         let m = &received.measurement;
         let mut meas = base;
@@ -295,9 +309,9 @@ impl IiwaTask {
             }
         };
         let last = steps as f64 * traj.dt;
-        let t_c = m.t_c_s.or(r.default_t_c_s).unwrap_or(last);
-        let (rewards, idx) = rewards_for(d, t_c, r.alpha, steps, traj.dt);
-        let success = m.caught.unwrap_or(d.abs() <= r.success_distance_mm);
+        let t_c = m.t_c_s.or(r.default_t_c_s()).unwrap_or(last);
+        let (rewards, idx) = rewards_for(d, t_c, r.alpha(), steps, traj.dt);
+        let success = m.caught.unwrap_or(d.abs() <= r.success_distance_mm());
         meas["status"] = json!("ok");
         meas["episode"] = json!(rollout);
         meas["d_mm"] = json!(d);
@@ -322,162 +336,233 @@ impl Drop for IiwaTask {
     }
 }
 
-impl Task for IiwaTask {
-    fn execute(&mut self, traj: &Trajectory, rollout: usize) -> psearch_core::Result<Outcome> {
-        let steps = traj.steps();
-        let episode = rollout as u64;
-        // 1. Plan and gate, before anything connects or moves.
-        let (plan, report) = match self.plan(traj) {
-            Ok(p) => p,
-            Err(refusal) => {
-                self.operator.inform(&format!(
-                    "iiwa rollout {rollout}: trajectory {refusal}; nothing moved"
-                ));
-                return Ok(failed(
-                    steps,
-                    json!({"episode": rollout, "status": "refused", "refusal": refusal}),
-                ));
-            }
-        };
-        // 2. Where the arm is.
-        let measured = match self.client().and_then(|c| c.joints()) {
-            Ok(q) => q,
-            Err(e) => return self.fault(rollout, steps, "reading the joint positions", e, None),
-        };
-        // 3. The start: close enough for the first servo step, else a PTP move.
+/// One rollout in progress: which it is and how long its trajectory is.
+#[derive(Debug, Clone, Copy)]
+struct Episode {
+    /// The rollout index the loop gave.
+    rollout: usize,
+    /// The episode number on the wire and in the measurement (= rollout).
+    episode: u64,
+    /// Trajectory samples (the length of the rewards).
+    steps: usize,
+}
+
+/// A rollout that ended before its measurement: a refusal, a fault, a dry
+/// run, or an error that stops the run. [`Task::execute`] returns what it holds.
+struct Ended(psearch_core::Result<Outcome>);
+
+/// A step of a rollout: its value, or the rollout's end.
+type Step<T> = std::result::Result<T, Ended>;
+
+impl IiwaTask {
+    /// A refusal: nothing moved, the rollout fails with zero reward.
+    fn refused(&mut self, at: &Episode, what: &str, refusal: Refusal) -> Ended {
+        self.operator.inform(&format!(
+            "iiwa rollout {}: {what} {refusal}; nothing moved",
+            at.rollout
+        ));
+        Ended(Ok(failed(
+            at.steps,
+            json!({"episode": at.rollout, "status": "refused", "refusal": refusal}),
+        )))
+    }
+
+    /// A fault at `stage` (see [`IiwaTask::fault`]) as the rollout's end.
+    fn faulted(
+        &mut self,
+        at: &Episode,
+        stage: &str,
+        err: IiwaError,
+        log: Option<&MotionLog>,
+    ) -> Ended {
+        Ended(self.fault(at.rollout, at.steps, stage, err, log))
+    }
+
+    /// Step 1: plan and gate, before anything connects or moves.
+    fn plan_or_refuse(&mut self, at: &Episode, traj: &Trajectory) -> Step<(JointPlan, PlanReport)> {
+        self.plan(traj)
+            .map_err(|refusal| self.refused(at, "trajectory", refusal))
+    }
+
+    /// Reads the arm's joints; a failure is a fault at `stage`.
+    fn read_joints(&mut self, at: &Episode, log: Option<&MotionLog>) -> Step<Joints> {
+        match self.client().and_then(|c| c.joints()) {
+            Ok(q) => Ok(q),
+            Err(e) => Err(self.faulted(at, "reading the joint positions", e, log)),
+        }
+    }
+
+    /// Step 3: no move when the arm is within one servo step of the start,
+    /// else a checked PTP move (or a refusal).
+    fn plan_move_to_start(
+        &mut self,
+        at: &Episode,
+        measured: &Joints,
+        start: &Joints,
+    ) -> Step<Option<PtpPlan>> {
         let s = &self.settings;
-        let start = plan.joints[0];
-        let ptp: Option<PtpPlan> = if s.envelope.check_step(&measured, &start).is_ok() {
-            None
-        } else {
-            match plan::check_ptp(
-                &s.geometry.chain,
-                &measured,
-                &start,
-                &s.limits,
-                s.ptp_relative_velocity,
-            ) {
-                Ok(p) => Some(p),
-                Err(refusal) => {
-                    self.operator.inform(&format!(
-                        "iiwa rollout {rollout}: move to the start {refusal}; nothing moved"
-                    ));
-                    return Ok(failed(
-                        steps,
-                        json!({"episode": rollout, "status": "refused", "refusal": refusal}),
-                    ));
-                }
-            }
-        };
-        let base = json!({
-            "episode": rollout,
-            "plan": report,
-            "ptp": ptp,
-            "dry_run": self.dry_run,
-        });
-        // 4. The operator sees the summary and confirms.
-        if !self.confirmed || self.settings.confirm_each_rollout {
-            let head = format!(
-                "iiwa rollout {rollout} (episode {episode}) on {}{}:",
-                self.settings.address,
-                if self.dry_run {
-                    ", DRY RUN: nothing will move"
-                } else {
-                    ""
-                }
-            );
-            self.operator
-                .inform(&format!("{head}\n{}", report.summary(ptp.as_ref())));
-            let q = if self.dry_run {
-                "Go on with the dry run?"
+        if s.envelope().check_step(measured, start).is_ok() {
+            return Ok(None);
+        }
+        plan::check_ptp(
+            &s.geometry().chain,
+            measured,
+            start,
+            s.limits(),
+            s.ptp_relative_velocity(),
+        )
+        .map(Some)
+        .map_err(|refusal| self.refused(at, "move to the start", refusal))
+    }
+
+    /// Step 4: the operator sees the summary and confirms (before the first
+    /// motion, or before every rollout with `confirm_each_rollout`).
+    fn confirm(&mut self, at: &Episode, report: &PlanReport, ptp: Option<&PtpPlan>) -> Step<()> {
+        if self.confirmed && !self.settings.confirm_each_rollout() {
+            return Ok(());
+        }
+        let head = format!(
+            "iiwa rollout {} (episode {}) on {}{}:",
+            at.rollout,
+            at.episode,
+            self.settings.address(),
+            if self.dry_run {
+                ", DRY RUN: nothing will move"
             } else {
-                "Move the robot?"
-            };
-            if !self.operator.confirm(q) {
-                return Err(psearch_core::Error::Task(format!(
-                    "iiwa: the operator declined rollout {rollout}"
-                )));
+                ""
             }
-            self.confirmed = true;
-        }
-        // 5. A dry run stops here.
-        if self.dry_run {
-            let mut m = base;
-            m["status"] = json!("dry-run");
-            return Ok(Outcome {
-                rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
-                success: None,
-                measurement: m,
-            });
-        }
-        // 6. The motion.
-        let mut log = MotionLog::default();
-        if let Some(p) = &ptp {
-            log.ptp = true;
-            let rel = self.settings.ptp_relative_velocity;
-            let res = self.client().and_then(|c| {
-                c.set_relative_velocity(rel)?;
-                c.ptp(&start, Duration::from_secs_f64(p.expected_s))
-            });
-            if let Err(e) = res {
-                return self.fault(rollout, steps, "the PTP move to the start", e, Some(&log));
-            }
-        }
-        // Read the arm again right before servoing (after the PTP, or after
-        // the operator's confirmation): it must be within one servo step.
-        let start_pose = match self.client().and_then(|c| c.joints()) {
-            Ok(q) => q,
-            Err(e) => {
-                return self.fault(rollout, steps, "reading the joint positions", e, Some(&log));
-            }
+        );
+        self.operator
+            .inform(&format!("{head}\n{}", report.summary(ptp)));
+        let q = if self.dry_run {
+            "Go on with the dry run?"
+        } else {
+            "Move the robot?"
         };
-        if let Err(why) = self.settings.envelope.check_step(&start_pose, &start) {
+        if !self.operator.confirm(q) {
+            return Err(Ended(Err(psearch_core::Error::Task(format!(
+                "iiwa: the operator declined rollout {}",
+                at.rollout
+            )))));
+        }
+        self.confirmed = true;
+        Ok(())
+    }
+
+    /// Step 5: a dry run ends after the confirmation, with no reward.
+    fn dry_run_outcome(at: &Episode, mut base: serde_json::Value) -> Outcome {
+        base["status"] = json!("dry-run");
+        Outcome {
+            rewards: Rewards::Log(vec![f64::NEG_INFINITY; at.steps]),
+            success: None,
+            measurement: base,
+        }
+    }
+
+    /// Step 6a: the PTP move to the start at the configured relative speed, if planned.
+    fn move_to_start(
+        &mut self,
+        at: &Episode,
+        ptp: Option<&PtpPlan>,
+        start: &Joints,
+        log: &mut MotionLog,
+    ) -> Step<()> {
+        let Some(p) = ptp else {
+            return Ok(());
+        };
+        log.ptp = true;
+        let rel = self.settings.ptp_relative_velocity();
+        let res = self.client().and_then(|c| {
+            c.set_relative_velocity(rel)?;
+            c.ptp(start, Duration::from_secs_f64(p.expected_s))
+        });
+        res.map_err(|e| self.faulted(at, "the PTP move to the start", e, Some(log)))
+    }
+
+    /// Step 6b: reads the arm again right before servoing (after the PTP, or
+    /// after the operator's confirmation): it must be within one servo step
+    /// of the start. Returns the pose servoing starts from.
+    fn check_at_start(
+        &mut self,
+        at: &Episode,
+        start: &Joints,
+        after_ptp: bool,
+        log: &MotionLog,
+    ) -> Step<Joints> {
+        let pose = self.read_joints(at, Some(log))?;
+        if let Err(why) = self.settings.envelope().check_step(&pose, start) {
             let e = IiwaError::Unsafe(format!("the arm is not at the start: {why}"));
-            let stage = if ptp.is_some() {
+            let stage = if after_ptp {
                 "the PTP move to the start"
             } else {
                 "checking the start"
             };
-            return self.fault(rollout, steps, stage, e, Some(&log));
+            return Err(self.faulted(at, stage, e, Some(log)));
         }
-        if let Err(e) = self.source().and_then(|src| src.begin(episode)) {
-            return self.fault(
-                rollout,
-                steps,
-                "preparing the reward measurement",
-                e,
-                Some(&log),
-            );
-        }
-        if let Err(e) = self.stream(&plan, &start_pose, &mut log) {
-            return self.fault(rollout, steps, "servoing", e, Some(&log));
+        Ok(pose)
+    }
+
+    /// Step 6c: tells the reward source that the episode begins.
+    fn begin_measurement(&mut self, at: &Episode, log: &MotionLog) -> Step<()> {
+        let episode = at.episode;
+        self.source()
+            .and_then(|src| src.begin(episode))
+            .map_err(|e| self.faulted(at, "preparing the reward measurement", e, Some(log)))
+    }
+
+    /// Step 6d: streams the plan over DirectServo, then tells the reward
+    /// source that the motion ended.
+    fn servo(
+        &mut self,
+        at: &Episode,
+        plan: &JointPlan,
+        start_pose: &Joints,
+        log: &mut MotionLog,
+    ) -> Step<()> {
+        if let Err(e) = self.stream(plan, start_pose, log) {
+            return Err(self.faulted(at, "servoing", e, Some(log)));
         }
         if let Some(src) = self.source.as_mut() {
-            src.motion_ended(episode);
+            src.motion_ended(at.episode);
         }
-        let mut base = base;
+        Ok(())
+    }
+
+    /// Step 6e: the servo summary into the measurement, and the joint log
+    /// as CSV when `joint_log_dir` is set (a failure to write is reported,
+    /// not fatal).
+    fn record_motion(&mut self, at: &Episode, base: &mut serde_json::Value, log: &MotionLog) {
         base["servo"] = log.summary();
-        if let Some(dir) = &self.settings.joint_log_dir {
-            let path = dir.join(format!("episode-{episode}.csv"));
-            let res = std::fs::create_dir_all(dir).and_then(|_| log.write_csv(&path));
-            match res {
-                Ok(()) => base["joint_log"] = json!(path.display().to_string()),
-                Err(e) => {
-                    self.operator.inform(&format!(
-                        "iiwa: could not write the joint log {}: {e}",
-                        path.display()
-                    ));
-                    base["joint_log_error"] = json!(e.to_string());
-                }
+        let Some(dir) = self.settings.joint_log_dir() else {
+            return;
+        };
+        let path = dir.join(format!("episode-{}.csv", at.episode));
+        let res = std::fs::create_dir_all(dir).and_then(|_| log.write_csv(&path));
+        match res {
+            Ok(()) => base["joint_log"] = json!(path.display().to_string()),
+            Err(e) => {
+                self.operator.inform(&format!(
+                    "iiwa: could not write the joint log {}: {e}",
+                    path.display()
+                ));
+                base["joint_log_error"] = json!(e.to_string());
             }
         }
-        // 7. The reward, from outside.
-        let timeout = self.settings.reward.timeout;
+    }
+
+    /// Step 7: the reward, from outside: the source's measurement, else the
+    /// operator's, else a failed rollout without one.
+    fn measure(
+        &mut self,
+        at: &Episode,
+        traj: &Trajectory,
+        base: serde_json::Value,
+        log: &MotionLog,
+    ) -> Step<Outcome> {
+        let timeout = self.settings.reward().timeout();
         let waited = match self.source() {
-            Ok(src) => src.wait(episode, timeout),
-            Err(e) => {
-                return self.fault(rollout, steps, "waiting for the measurement", e, Some(&log));
-            }
+            Ok(src) => src.wait(at.episode, timeout),
+            Err(e) => return Err(self.faulted(at, "waiting for the measurement", e, Some(log))),
         };
         for r in &waited.rejected {
             self.operator
@@ -487,11 +572,13 @@ impl Task for IiwaTask {
             Some(r) => Some(r),
             None => {
                 self.operator.inform(&format!(
-                    "iiwa rollout {rollout}: no measurement for episode {episode} within {:.1} s",
+                    "iiwa rollout {}: no measurement for episode {} within {:.1} s",
+                    at.rollout,
+                    at.episode,
                     timeout.as_secs_f64()
                 ));
                 self.operator
-                    .enter_measurement(episode)
+                    .enter_measurement(at.episode)
                     .map(|m: Measurement| Received {
                         raw: serde_json::to_value(&m).unwrap_or_default(),
                         measurement: m,
@@ -499,43 +586,96 @@ impl Task for IiwaTask {
                     })
             }
         };
-        match received {
-            Some(r) => Ok(self.outcome_from(rollout, traj, r, waited.rejected, base)),
+        Ok(match received {
+            Some(r) => self.outcome_from(at.rollout, traj, r, waited.rejected, base),
             None => {
                 let mut m = base;
                 m["status"] = json!("no-measurement");
                 m["rejected"] = json!(waited.rejected);
-                Ok(failed(steps, m))
+                failed(at.steps, m)
             }
-        }
+        })
     }
+
+    /// A whole rollout, step by step; every step may end it early.
+    fn run_rollout(&mut self, traj: &Trajectory, at: &Episode) -> Step<Outcome> {
+        let (plan, report) = self.plan_or_refuse(at, traj)?;
+        let measured = self.read_joints(at, None)?;
+        let start = plan.joints[0];
+        let ptp = self.plan_move_to_start(at, &measured, &start)?;
+        let mut base = json!({
+            "episode": at.rollout,
+            "plan": report,
+            "ptp": ptp,
+            "dry_run": self.dry_run,
+        });
+        self.confirm(at, &report, ptp.as_ref())?;
+        if self.dry_run {
+            return Ok(Self::dry_run_outcome(at, base));
+        }
+        let mut log = MotionLog::default();
+        self.move_to_start(at, ptp.as_ref(), &start, &mut log)?;
+        let start_pose = self.check_at_start(at, &start, ptp.is_some(), &log)?;
+        self.begin_measurement(at, &log)?;
+        self.servo(at, &plan, &start_pose, &mut log)?;
+        self.record_motion(at, &mut base, &log);
+        self.measure(at, traj, base, &log)
+    }
+}
+
+impl Task for IiwaTask {
+    /// Plans and gates `traj`, reads the arm, moves it to the start if
+    /// needed, asks the operator, streams the plan and waits for the
+    /// measurement. Refusals and robot faults are failed rollouts (zero
+    /// reward, the reason in the measurement); an operator who declines or
+    /// stops after a fault ends the run with an error.
+    fn execute(&mut self, traj: &Trajectory, rollout: usize) -> psearch_core::Result<Outcome> {
+        let at = Episode {
+            rollout,
+            episode: rollout as u64,
+            steps: traj.steps(),
+        };
+        self.run_rollout(traj, &at).or_else(|Ended(result)| result)
+    }
+}
+
+/// The policy must move in two dimensions: x and z of the tool (m).
+fn check_policy_dims(ctx: &BuildContext<'_>) -> psearch_core::Result<()> {
+    let policy = ctx.policy()?;
+    if policy.dims() != 2 {
+        return Err(psearch_core::Error::Dimension {
+            what: "the iiwa task's policy (end-effector x and z)".into(),
+            expected: 2,
+            got: policy.dims(),
+        });
+    }
+    Ok(())
 }
 
 #[typetag::serde(name = "iiwa")]
 impl TaskConfig for IiwaTaskConfig {
+    /// Checks the config and makes the task, with the terminal as operator
+    /// (or one who says yes to everything with `--yes`). Nothing connects
+    /// until the first rollout.
     fn build(&self, ctx: &BuildContext<'_>) -> psearch_core::Result<Box<dyn Task>> {
-        let policy = ctx.policy()?;
+        check_policy_dims(ctx)?;
         let options = ctx.options;
-        if policy.dims() != 2 {
-            return Err(psearch_core::Error::Dimension {
-                what: "the iiwa task's policy (end-effector x and z)".into(),
-                expected: 2,
-                got: policy.dims(),
-            });
-        }
         let operator: Box<dyn Operator> = if options.assume_yes {
             Box::new(AutoOperator::default())
         } else {
             Box::new(TerminalOperator::stdio())
         };
-        let task = IiwaTask::from_config(
-            self,
-            &options.base_dir,
-            options.assume_yes,
-            options.dry_run,
-            operator,
-        )?;
-        Ok(Box::new(task))
+        let settings = IiwaSettings::new(self, options)?;
+        Ok(Box::new(IiwaTask::new(settings, operator, options.dry_run)))
+    }
+
+    /// The same checks as [`TaskConfig::build`] (policy dimensions, every
+    /// value of the table) without making a task: no operator, no socket,
+    /// no robot.
+    fn validate(&self, ctx: &BuildContext<'_>) -> psearch_core::Result<()> {
+        check_policy_dims(ctx)?;
+        IiwaSettings::new(self, ctx.options)?;
+        Ok(())
     }
 }
 
