@@ -12,6 +12,8 @@ pub use psearch_core::*;
 pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
+/// The virtual iiwa's ball-in-cup camera (`psearch iiwa-sim --config`).
+pub use psearch_adapters::iiwa::sim::virtual_camera;
 
 pub mod cli;
 pub mod external;
@@ -20,7 +22,6 @@ pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
-pub mod virtual_camera;
 
 /// Forces the component crates' registrations into the final binary: the
 /// linker keeps an rlib's objects only when something in them is used.

@@ -314,6 +314,44 @@ impl Default for IiwaTaskConfig {
     }
 }
 
+/// An experiment's `[task]` table, told apart by its `type` tag.
+#[derive(Deserialize)]
+#[serde(tag = "type")]
+enum TaskTable {
+    /// `type = "iiwa"`: this crate's table.
+    #[serde(rename = "iiwa")]
+    Iiwa(IiwaTaskConfig),
+    /// Any other task type.
+    #[serde(other)]
+    Other,
+}
+
+impl IiwaTaskConfig {
+    /// The typed `[task]` of a loaded experiment (overrides applied), or an
+    /// `Error::Config` when its task is not `type = "iiwa"` or the table
+    /// does not parse. Values are not checked here: see
+    /// [`IiwaSettings::new`](super::IiwaSettings::new).
+    pub fn from_experiment(
+        loaded: &psearch_core::config::LoadedExperiment,
+    ) -> psearch_core::Result<Self> {
+        let not_iiwa = || {
+            psearch_core::Error::Config("the experiment's [task] is not `type = \"iiwa\"`".into())
+        };
+        let table = loaded.table.get("task").ok_or_else(not_iiwa)?;
+        if !table.is_table() {
+            return Err(not_iiwa());
+        }
+        match TaskTable::deserialize(table.clone()) {
+            Ok(TaskTable::Iiwa(config)) => Ok(config),
+            Ok(TaskTable::Other) => Err(not_iiwa()),
+            Err(e) => Err(psearch_core::Error::Config(format!(
+                "[task]: {}",
+                e.to_string().trim()
+            ))),
+        }
+    }
+}
+
 /// A failed [`psearch_core::error::check`] (always an
 /// `Error::InvalidParameter`) as the same key and reason in an
 /// [`IiwaError::Config`].

@@ -37,6 +37,8 @@ mod camera;
 mod faults;
 mod server;
 mod servo;
+#[cfg(feature = "ball-in-cup-camera")]
+pub mod virtual_camera;
 
 pub use camera::{Camera, DEFAULT_CAMERA_ADDR, ExecutedMotion, Observation, TargetCamera};
 pub use faults::Faults;

@@ -2,13 +2,20 @@
 //! simulates the ball on the cup path the virtual arm actually executed
 //! (forward kinematics to the cup, including the servo's lag) and reports
 //! ball and cup at t_c, as the tracker on the real setup would.
+//!
+//! Behind the `ball-in-cup-camera` feature, which adds the dependency on
+//! psearch-tasks.
 
-use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig, Observation, SimOptions};
+use nalgebra::Vector3;
+use psearch_core::Result;
 use psearch_core::config::LoadedExperiment;
-use psearch_core::nalgebra::Vector3;
-use psearch_core::{Error, Result};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
+use super::{Camera, ExecutedMotion, Observation, SimOptions};
+use crate::iiwa::IiwaTaskConfig;
+
+/// A [`Camera`] that runs the ball-in-cup simulation on the executed cup
+/// path and reports where ball and cup were at t_c (base frame, mm).
 pub struct BallInCupCamera {
     task: BallInCup,
     /// Base-frame point of the policy path's (0, 0): the task's `origin_m`.
@@ -17,6 +24,8 @@ pub struct BallInCupCamera {
 }
 
 impl BallInCupCamera {
+    /// A camera with the ball-in-cup `physics`, for a path whose (0, 0) is
+    /// `origin_m` in the base frame (m), resampled at the policy's `dt` (s).
     pub fn new(physics: &BallInCupConfig, origin_m: [f64; 3], dt: f64) -> Result<Self> {
         Ok(BallInCupCamera {
             task: BallInCup::new(physics)?,
@@ -44,20 +53,7 @@ impl Camera for BallInCupCamera {
 /// The virtual robot set up for an iiwa experiment: its tool and nominal
 /// posture, and a ball-in-cup camera in the experiment's frame.
 pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
-    let task: IiwaTaskConfig = match loaded.table.get("task") {
-        Some(toml::Value::Table(t)) if t.get("type").and_then(|v| v.as_str()) == Some("iiwa") => {
-            let mut t = t.clone();
-            t.remove("type");
-            toml::Value::Table(t)
-                .try_into()
-                .map_err(|e| Error::Config(format!("[task]: {}", e.to_string().trim())))?
-        }
-        _ => {
-            return Err(Error::Config(
-                "the experiment's [task] is not `type = \"iiwa\"`".into(),
-            ));
-        }
-    };
+    let task = IiwaTaskConfig::from_experiment(loaded)?;
     let policy = loaded.experiment.build_policy(&loaded.context)?;
     let camera = BallInCupCamera::new(&BallInCupConfig::default(), task.origin_m, policy.dt())?;
     let mut options = SimOptions::for_task(&task);

@@ -1,17 +1,32 @@
 //! The virtual iiwa's camera is the ball-in-cup simulation of the executed
 //! cup path: fed the path the policy commands, it sees what the task sees.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use psearch::adapters::iiwa::{Camera, ExecutedMotion};
-use psearch::nalgebra::Vector3;
-use psearch::tasks::ball_in_cup::{BallInCup, BallInCupConfig};
-use psearch::virtual_camera::BallInCupCamera;
-use psearch::{Experiment, PolicyRepresentation};
+use psearch_adapters::iiwa::kinematics::joints_from_deg;
+use psearch_adapters::iiwa::sim::virtual_camera::{BallInCupCamera, sim_options_for};
+use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig};
+use psearch_core::nalgebra::Vector3;
+use psearch_core::{Experiment, PolicyRepresentation};
+use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
+
+/// Keeps the component crates' typetag registrations linked into this test.
+fn link() {
+    std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
+    std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+    std::hint::black_box(psearch_tasks::ball_in_cup::BallInCup::new as fn(&_) -> _);
+}
+
+fn experiment(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../experiments")
+        .join(name)
+}
 
 #[test]
 fn the_camera_scores_the_executed_path_like_the_task() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ball-in-cup/far.toml");
+    link();
+    let path = experiment("ball-in-cup/far.toml");
     let l = Experiment::load(&path, &[]).unwrap();
     let policy: Box<dyn PolicyRepresentation> = l.experiment.build_policy(&l.context).unwrap();
     let traj = policy.rollout(&policy.initial_theta()).unwrap();
@@ -60,4 +75,27 @@ fn the_camera_scores_the_executed_path_like_the_task() {
         "{:?}",
         seen.cup_mm
     );
+}
+
+#[test]
+fn an_iiwa_experiment_sets_up_the_virtual_robot_from_its_typed_task() {
+    link();
+    let overrides = ["task.origin_m=[0.1, 0.0, 0.5]".to_string()];
+    let l = Experiment::load(&experiment("iiwa/ball-in-cup-virtual.toml"), &overrides).unwrap();
+    let task = IiwaTaskConfig::from_experiment(&l).unwrap();
+    assert_eq!(task.origin_m, [0.1, 0.0, 0.5]);
+    let options = sim_options_for(&l).unwrap();
+    assert_eq!(options.tool_offset_m, task.tool_offset_m);
+    assert_eq!(
+        options.initial_joints,
+        joints_from_deg(&task.nominal_posture_deg)
+    );
+    assert!(options.camera.is_some());
+    // Another task type is refused by name.
+    let l = Experiment::load(&experiment("ball-in-cup/far.toml"), &[]).unwrap();
+    let e = sim_options_for(&l)
+        .err()
+        .expect("not an iiwa task")
+        .to_string();
+    assert_eq!(e, "the experiment's [task] is not `type = \"iiwa\"`");
 }
