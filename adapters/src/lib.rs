@@ -5,6 +5,8 @@
 //!   TCP protocol (`[task] type = "iiwa"`), and [`iiwa::sim`], a virtual iiwa
 //!   that speaks the same protocol on loopback.
 
+#![deny(missing_docs)]
+
 pub mod iiwa;
 
 /// Keeps this crate's typetag registration (`[task] type = "iiwa"`) in a

@@ -159,14 +159,18 @@ impl KstClient {
         })
     }
 
+    /// The server's address as text, as error messages name it.
     pub fn peer(&self) -> &str {
         &self.peer
     }
 
+    /// The wire guard every joint target passes before it is sent.
     pub fn envelope(&self) -> &Envelope {
         &self.envelope
     }
 
+    /// Whether a DirectServo session is open (between `start_servo` and
+    /// `stop_servo` or `abort_servo`).
     pub fn is_servoing(&self) -> bool {
         matches!(self.state, State::Servoing { .. })
     }

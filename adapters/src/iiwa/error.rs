@@ -6,41 +6,69 @@ use std::time::Duration;
 pub enum IiwaError {
     /// A configuration value is invalid; `key` is its name inside `[task]`.
     #[error("{key}: {reason}")]
-    Config { key: String, reason: String },
+    Config {
+        /// The key inside `[task]`, e.g. `safety.velocity_fraction`.
+        key: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
     /// A socket or file operation failed.
     #[error("{what}: {source}")]
     Io {
+        /// What was being done, with the address or path.
         what: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
     /// The robot did not answer in time.
     #[error("{peer}: no reply to `{command}` within {:.3} s", after.as_secs_f64())]
     Timeout {
+        /// The server's address.
         peer: String,
+        /// The KST command that got no reply.
         command: String,
+        /// How long the client waited.
         after: Duration,
     },
     /// The connection closed while waiting for a reply.
     #[error("{peer}: connection closed while waiting for the reply to `{command}`")]
-    Disconnected { peer: String, command: String },
+    Disconnected {
+        /// The server's address.
+        peer: String,
+        /// The KST command whose reply was awaited.
+        command: String,
+    },
     /// The robot refused a command.
     #[error("{peer}: the robot refused `{command}` (nak)")]
-    Nak { peer: String, command: String },
+    Nak {
+        /// The server's address.
+        peer: String,
+        /// The KST command it refused.
+        command: String,
+    },
     /// The reply could not be understood.
     #[error("{peer}: malformed reply {reply:?} to `{command}`: {reason}")]
     Malformed {
+        /// The server's address.
         peer: String,
+        /// The KST command the reply answered.
         command: String,
+        /// The reply as received (cut when overlong).
         reply: String,
+        /// What is wrong with it.
         reason: String,
     },
     /// The robot's acknowledgements fell behind the servo schedule.
     #[error("{peer}: servo sample {sample} is {:.1} ms behind schedule (at most {:.1} ms allowed)", late.as_secs_f64() * 1e3, allowed.as_secs_f64() * 1e3)]
     Late {
+        /// The server's address.
         peer: String,
+        /// The servo sample (from 0) that was due.
         sample: usize,
+        /// How far behind its schedule it was.
         late: Duration,
+        /// The configured `max_lateness_s`.
         allowed: Duration,
     },
     /// A command was stopped before it reached the wire because it is unsafe.
@@ -55,6 +83,7 @@ pub enum IiwaError {
 }
 
 impl IiwaError {
+    /// An invalid config value: `key` inside `[task]` and why.
     pub fn config(key: impl Into<String>, reason: impl Into<String>) -> Self {
         IiwaError::Config {
             key: key.into(),
@@ -62,6 +91,7 @@ impl IiwaError {
         }
     }
 
+    /// A failed socket or file operation: what was being done, and the error.
     pub fn io(what: impl Into<String>, source: std::io::Error) -> Self {
         IiwaError::Io {
             what: what.into(),
@@ -95,6 +125,7 @@ impl From<IiwaError> for psearch_core::Error {
     }
 }
 
+/// The iiwa adapter's result type.
 pub type Result<T, E = IiwaError> = std::result::Result<T, E>;
 
 #[cfg(test)]

@@ -76,6 +76,7 @@ pub struct Chain {
 }
 
 impl Chain {
+    /// The iiwa 7 chain with the tool point at `tool_offset` in the flange frame (m).
     pub fn new(tool_offset: Vector3<f64>) -> Self {
         Chain { tool_offset }
     }
@@ -162,6 +163,7 @@ pub struct IkSettings {
     pub orientation_tolerance: f64,
     /// ... and the null-space step below this (rad).
     pub nullspace_tolerance: f64,
+    /// Give up after this many iterations (the solution is then not converged).
     pub max_iterations: usize,
 }
 
@@ -181,11 +183,13 @@ impl Default for IkSettings {
 /// The result of one IK solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkSolution {
+    /// The joint angles found (rad).
     pub q: Joints,
     /// Remaining position error (m).
     pub position_error: f64,
     /// Remaining orientation error (rad).
     pub orientation_error: f64,
+    /// Iterations used.
     pub iterations: usize,
     /// Whether all three tolerances were met.
     pub converged: bool,

@@ -11,6 +11,7 @@
 
 pub mod client;
 pub mod config;
+/// [`IiwaError`]: what can go wrong between psearch and an iiwa.
 pub mod error;
 pub mod kinematics;
 pub mod operator;

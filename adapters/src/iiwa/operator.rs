@@ -7,6 +7,9 @@ use std::io::{BufRead, Write};
 
 use super::reward::Measurement;
 
+/// The person at the robot, as the task talks to them: a terminal
+/// ([`TerminalOperator`]), `--yes` ([`AutoOperator`]) or a script in tests
+/// ([`ScriptedOperator`]).
 pub trait Operator: Send {
     /// Shows a message (a summary, a fault, a refusal).
     fn inform(&mut self, message: &str);
@@ -87,6 +90,7 @@ impl TerminalOperator<std::io::BufReader<std::io::Stdin>, std::io::Stderr> {
 }
 
 impl<R: BufRead, W: Write> TerminalOperator<R, W> {
+    /// An operator answering on `input` to prompts written to `output`.
     pub fn new(input: R, output: W) -> Self {
         TerminalOperator { input, output }
     }
@@ -99,6 +103,7 @@ impl<R: BufRead, W: Write> TerminalOperator<R, W> {
         }
     }
 
+    /// The reader and writer back (tests read what was prompted).
     pub fn into_parts(self) -> (R, W) {
         (self.input, self.output)
     }
@@ -148,6 +153,7 @@ impl<R: BufRead + Send, W: Write + Send> Operator for TerminalOperator<R, W> {
 /// enters no measurement, prints to stderr.
 #[derive(Debug, Default)]
 pub struct AutoOperator {
+    /// Print nothing (tests).
     pub quiet: bool,
 }
 
@@ -173,9 +179,14 @@ impl Operator for AutoOperator {
 /// Scripted answers, for tests: records what it was shown and asked.
 #[derive(Debug, Default)]
 pub struct ScriptedOperator {
+    /// Answers to the yes/no questions, in order; no once they run out.
     pub confirms: VecDeque<bool>,
+    /// Typed measurements (`d [t_c] [caught|missed]`), in order; `None` or
+    /// running out enters nothing.
     pub measurements: VecDeque<Option<String>>,
+    /// Every message shown, in order.
     pub shown: Vec<String>,
+    /// Every question asked (measurement requests included), in order.
     pub asked: Vec<String>,
 }
 

@@ -130,8 +130,11 @@ impl Command {
 /// A reply from the server.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reply {
+    /// `done`: the command was carried out (for `doPTPinJS`: accepted, then finished).
     Done,
+    /// `nak`: the command was refused.
     Nak,
+    /// A line of numbers (joint angles in rad).
     Values(Vec<f64>),
 }
 

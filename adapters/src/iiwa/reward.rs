@@ -28,6 +28,7 @@ use super::error::{IiwaError, Result};
 /// One episode's raw measurement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Measurement {
+    /// The episode measured (the rollout index).
     pub episode: u64,
     /// t_c: the moment the cup catches or misses the ball (s from servo start).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -96,6 +97,7 @@ impl Measurement {
 pub struct Announcement {
     /// "start" (the servo motion begins) or "stop" (it has ended).
     pub event: String,
+    /// The episode (the rollout index).
     pub episode: u64,
     /// Where to send the measurement.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -105,7 +107,9 @@ pub struct Announcement {
 /// A measurement as received, with where it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Received {
+    /// The measurement, parsed.
     pub measurement: Measurement,
+    /// The JSON as it arrived (kept in the rollout's record).
     pub raw: serde_json::Value,
     /// "udp", "file" or "operator".
     pub via: &'static str,
@@ -114,6 +118,7 @@ pub struct Received {
 /// The result of waiting for one episode's measurement.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Waited {
+    /// The episode's measurement, if one came in time.
     pub received: Option<Received>,
     /// Datagrams or files that were refused (wrong episode, malformed), with why.
     pub rejected: Vec<String>,
@@ -122,7 +127,9 @@ pub struct Waited {
 /// Where measurements come from (the live counterpart of the `[task.reward]` table).
 #[derive(Debug)]
 pub enum Source {
+    /// Datagrams from a tracker.
     Udp(UdpSource),
+    /// Files in a folder.
     File(FileSource),
     /// Only the operator.
     Manual,
@@ -266,10 +273,12 @@ impl UdpSource {
 /// Measurements as files `<dir>/episode-<N>.json`.
 #[derive(Debug)]
 pub struct FileSource {
+    /// The folder the episode files appear in.
     pub dir: PathBuf,
 }
 
 impl FileSource {
+    /// Where the file of `episode` is expected: `<dir>/episode-<N>.json`.
     pub fn path(dir: &Path, episode: u64) -> PathBuf {
         dir.join(format!("episode-{episode}.json"))
     }

@@ -90,9 +90,13 @@ impl ExecutedMotion {
 /// What a tracker reports for one episode (mm, s from servo start).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
+    /// t_c: when the ball is caught or passes the cup (s from servo start).
     pub t_c_s: f64,
+    /// The ball centre at t_c (base frame, mm).
     pub ball_mm: [f64; 3],
+    /// The cup at t_c (base frame, mm).
     pub cup_mm: [f64; 3],
+    /// Whether the ball ended in the cup, if the camera can tell.
     pub caught: Option<bool>,
 }
 
@@ -110,7 +114,9 @@ pub trait Camera: Send {
 /// and d is the distance from the cup at t_c to the target.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetCamera {
+    /// Where the still "ball" is (base frame, mm).
     pub target_mm: [f64; 3],
+    /// The fixed t_c reported (s from servo start).
     pub t_c_s: f64,
     /// |d| below this counts as caught.
     pub catch_radius_mm: f64,

@@ -58,6 +58,7 @@ pub struct SimOptions {
     pub camera: Option<Box<dyn Camera>>,
     /// Where the camera listens for episode announcements (loopback).
     pub camera_listen: Option<SocketAddr>,
+    /// The faults switched on from the start (see [`SimHandle::set_faults`]).
     pub faults: Faults,
     /// Commands kept in the log for tests (older ones are dropped).
     pub max_log: usize,
@@ -103,6 +104,7 @@ impl SimOptions {
     }
 
     #[must_use]
+    /// These options with `camera`, taking announcements on `listen` (loopback).
     pub fn with_camera(mut self, camera: Box<dyn Camera>, listen: SocketAddr) -> Self {
         self.camera = Some(camera);
         self.camera_listen = Some(listen);
@@ -148,6 +150,7 @@ impl SimHandle {
         self.camera_addr
     }
 
+    /// Switches to `faults` (replacing those set before) for the commands that follow.
     pub fn set_faults(&self, faults: Faults) {
         *lock(&self.shared.faults) = faults;
     }
@@ -157,6 +160,7 @@ impl SimHandle {
         lock(&self.shared.log).clone()
     }
 
+    /// Forgets the commands received so far.
     pub fn clear_commands(&self) {
         lock(&self.shared.log).clear();
     }
@@ -173,6 +177,7 @@ impl SimHandle {
         lock(&self.shared.robot).q = q;
     }
 
+    /// Whether a DirectServo session is running.
     pub fn is_servoing(&self) -> bool {
         lock(&self.shared.robot).servo.is_some()
     }
