@@ -8,12 +8,12 @@
 //! registrations linked into whatever uses this crate.
 
 pub use psearch_adapters as adapters;
+/// The virtual iiwa's ball-in-cup camera (`psearch iiwa-sim --config`).
+pub use psearch_adapters::iiwa::sim::virtual_camera;
 pub use psearch_core::*;
 pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
-/// The virtual iiwa's ball-in-cup camera (`psearch iiwa-sim --config`).
-pub use psearch_adapters::iiwa::sim::virtual_camera;
 
 pub mod cli;
 pub mod external;

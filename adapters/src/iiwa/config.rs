@@ -320,7 +320,7 @@ impl Default for IiwaTaskConfig {
 enum TaskTable {
     /// `type = "iiwa"`: this crate's table.
     #[serde(rename = "iiwa")]
-    Iiwa(IiwaTaskConfig),
+    Iiwa(Box<IiwaTaskConfig>),
     /// Any other task type.
     #[serde(other)]
     Other,
@@ -342,7 +342,7 @@ impl IiwaTaskConfig {
             return Err(not_iiwa());
         }
         match TaskTable::deserialize(table.clone()) {
-            Ok(TaskTable::Iiwa(config)) => Ok(config),
+            Ok(TaskTable::Iiwa(config)) => Ok(*config),
             Ok(TaskTable::Other) => Err(not_iiwa()),
             Err(e) => Err(psearch_core::Error::Config(format!(
                 "[task]: {}",
