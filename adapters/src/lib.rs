@@ -5,6 +5,8 @@
 //!   TCP protocol (`[task] type = "iiwa"`), and [`iiwa::sim`], a virtual iiwa
 //!   that speaks the same protocol on loopback.
 
+#![deny(missing_docs)]
+
 pub mod iiwa;
 
 /// Keeps this crate's typetag registration (`[task] type = "iiwa"`) in a
@@ -12,5 +14,5 @@ pub mod iiwa;
 /// like the facade's `link_components`.
 #[doc(hidden)]
 pub fn link() -> usize {
-    std::hint::black_box(iiwa::IiwaTaskConfig::validate as fn(&_, bool) -> _) as usize
+    std::hint::black_box(iiwa::IiwaSettings::new as fn(&_, &_) -> _) as usize
 }

@@ -21,6 +21,8 @@
 #![deny(missing_docs)]
 
 pub use psearch_adapters as adapters;
+/// The virtual iiwa's ball-in-cup camera (`psearch iiwa-sim --config`).
+pub use psearch_adapters::iiwa::sim::virtual_camera;
 pub use psearch_core::*;
 pub use psearch_explorers as explorers;
 pub use psearch_policies as policies;
@@ -37,8 +39,6 @@ pub mod render;
 pub mod run;
 pub mod stats;
 pub mod sweep;
-#[allow(missing_docs)] // moving to psearch-adapters
-pub mod virtual_camera;
 
 /// Keeps psearch's own components registered in the final binary: the
 /// linker keeps a library's typetag registrations only when something in it

@@ -6,41 +6,69 @@ use std::time::Duration;
 pub enum IiwaError {
     /// A configuration value is invalid; `key` is its name inside `[task]`.
     #[error("{key}: {reason}")]
-    Config { key: String, reason: String },
+    Config {
+        /// The key inside `[task]`, e.g. `safety.velocity_fraction`.
+        key: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
     /// A socket or file operation failed.
     #[error("{what}: {source}")]
     Io {
+        /// What was being done, with the address or path.
         what: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
     /// The robot did not answer in time.
     #[error("{peer}: no reply to `{command}` within {:.3} s", after.as_secs_f64())]
     Timeout {
+        /// The server's address.
         peer: String,
+        /// The KST command that got no reply.
         command: String,
+        /// How long the client waited.
         after: Duration,
     },
     /// The connection closed while waiting for a reply.
     #[error("{peer}: connection closed while waiting for the reply to `{command}`")]
-    Disconnected { peer: String, command: String },
+    Disconnected {
+        /// The server's address.
+        peer: String,
+        /// The KST command whose reply was awaited.
+        command: String,
+    },
     /// The robot refused a command.
     #[error("{peer}: the robot refused `{command}` (nak)")]
-    Nak { peer: String, command: String },
+    Nak {
+        /// The server's address.
+        peer: String,
+        /// The KST command it refused.
+        command: String,
+    },
     /// The reply could not be understood.
     #[error("{peer}: malformed reply {reply:?} to `{command}`: {reason}")]
     Malformed {
+        /// The server's address.
         peer: String,
+        /// The KST command the reply answered.
         command: String,
+        /// The reply as received (cut when overlong).
         reply: String,
+        /// What is wrong with it.
         reason: String,
     },
     /// The robot's acknowledgements fell behind the servo schedule.
     #[error("{peer}: servo sample {sample} is {:.1} ms behind schedule (at most {:.1} ms allowed)", late.as_secs_f64() * 1e3, allowed.as_secs_f64() * 1e3)]
     Late {
+        /// The server's address.
         peer: String,
+        /// The servo sample (from 0) that was due.
         sample: usize,
+        /// How far behind its schedule it was.
         late: Duration,
+        /// The configured `max_lateness_s`.
         allowed: Duration,
     },
     /// A command was stopped before it reached the wire because it is unsafe.
@@ -55,6 +83,7 @@ pub enum IiwaError {
 }
 
 impl IiwaError {
+    /// An invalid config value: `key` inside `[task]` and why.
     pub fn config(key: impl Into<String>, reason: impl Into<String>) -> Self {
         IiwaError::Config {
             key: key.into(),
@@ -62,6 +91,7 @@ impl IiwaError {
         }
     }
 
+    /// A failed socket or file operation: what was being done, and the error.
     pub fn io(what: impl Into<String>, source: std::io::Error) -> Self {
         IiwaError::Io {
             what: what.into(),
@@ -84,12 +114,45 @@ impl IiwaError {
 }
 
 impl From<IiwaError> for psearch_core::Error {
+    /// A config error becomes `Error::InvalidParameter` with the same key
+    /// and reason; every other error becomes `Error::Source` with context
+    /// `"iiwa"`, so a caller can `downcast_ref::<IiwaError>()` its source.
     fn from(e: IiwaError) -> Self {
         match e {
             IiwaError::Config { key, reason } => psearch_core::Error::param(key, reason),
-            other => psearch_core::Error::Task(format!("iiwa: {other}")),
+            other => psearch_core::Error::with_source("iiwa", other),
         }
     }
 }
 
+/// The iiwa adapter's result type.
 pub type Result<T, E = IiwaError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::IiwaError;
+
+    #[test]
+    fn robot_errors_convert_with_their_type_and_config_errors_with_their_key() {
+        let nak = IiwaError::Nak {
+            peer: "127.0.0.1:30001".into(),
+            command: "jRelVel".into(),
+        };
+        let text = format!("iiwa: {nak}");
+        let e: psearch_core::Error = nak.into();
+        assert_eq!(e.to_string(), text);
+        let psearch_core::Error::Source { context, source } = &e else {
+            panic!("{e:?}")
+        };
+        assert_eq!(context, "iiwa");
+        assert!(matches!(
+            source.downcast_ref::<IiwaError>(),
+            Some(IiwaError::Nak { .. })
+        ));
+        let e: psearch_core::Error = IiwaError::config("servo_period_s", "too long").into();
+        assert!(matches!(
+            &e,
+            psearch_core::Error::InvalidParameter { key, .. } if key == "servo_period_s"
+        ));
+    }
+}

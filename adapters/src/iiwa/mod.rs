@@ -11,17 +11,20 @@
 
 pub mod client;
 pub mod config;
+/// [`IiwaError`]: what can go wrong between psearch and an iiwa.
 pub mod error;
 pub mod kinematics;
 pub mod operator;
 pub mod plan;
 pub mod protocol;
 pub mod reward;
+pub mod settings;
 pub mod sim;
 pub mod task;
 
 pub use config::IiwaTaskConfig;
 pub use error::IiwaError;
 pub use operator::{AutoOperator, Operator, ScriptedOperator, TerminalOperator};
+pub use settings::IiwaSettings;
 pub use sim::{Camera, ExecutedMotion, Faults, Observation, SimHandle, SimOptions, TargetCamera};
 pub use task::IiwaTask;
