@@ -31,8 +31,9 @@ pub mod cli;
 pub mod guide {}
 pub mod external;
 pub mod plot;
-#[allow(missing_docs)] // moving to psearch-tasks
-pub mod render;
+/// Ball-in-cup rollouts as SVG/PNG pictures and CSV tables (`psearch render`):
+/// the tasks crate's renderer, with its `render` feature on.
+pub use psearch_tasks::ball_in_cup::render;
 pub mod run;
 pub mod stats;
 pub mod sweep;

@@ -5,6 +5,8 @@
 use psearch_core::{BuildContext, Error, Outcome, Result, Task, TaskConfig, Trajectory};
 use serde::{Deserialize, Serialize};
 
+/// `[task] type = "external"`: no fields; the rollouts' executor is
+/// whatever answers `psearch ask`.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExternalConfig {}
@@ -16,6 +18,8 @@ impl TaskConfig for ExternalConfig {
     }
 }
 
+/// The task of an externally executed run: it refuses to execute a
+/// rollout itself, naming the commands that do.
 #[derive(Debug, Clone)]
 pub struct External;
 

@@ -1,4 +1,16 @@
 //! Tasks: what executes a trajectory and scores it.
+//!
+//! - [`trajectory_fit`]: the trajectory-fitting benchmark of the paper's
+//!   Fig. 3 (`[task] type = "trajectory-fit"`).
+//! - [`ball_in_cup`]: the ball-in-cup simulation of Section IV-B
+//!   (`type = "ball-in-cup"`), with its CSV time series and, behind the
+//!   `render` feature, its pictures.
+//! - [`external`]: rollouts executed by other software through
+//!   `psearch ask` / `psearch tell` (`type = "external"`).
+//!
+//! Each config registers itself with typetag; name this crate from the
+//! binary (`use psearch_tasks as _;`) so the registrations are linked.
+#![deny(missing_docs)]
 
 pub mod ball_in_cup;
 pub mod external;

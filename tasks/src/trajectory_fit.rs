@@ -21,15 +21,23 @@ use serde::{Deserialize, Serialize};
 pub enum Target {
     /// g_i = amplitude sin(i / divisor), i = 1..N (the sample index, not seconds).
     Sine {
+        /// Samples per radian (default 23, the benchmark's).
         #[serde(default = "d_divisor")]
         divisor: f64,
+        /// Amplitude (default 1).
         #[serde(default = "d_amplitude")]
         amplitude: f64,
     },
     /// g_i given explicitly, one value per sample.
-    Values { values: Vec<f64> },
+    Values {
+        /// g_1..g_N, one per trajectory sample.
+        values: Vec<f64>,
+    },
     /// g_i from a file with one number per line (relative to the config).
-    File { path: PathBuf },
+    File {
+        /// The file, relative to the config's folder unless absolute.
+        path: PathBuf,
+    },
 }
 
 fn d_divisor() -> f64 {
@@ -52,6 +60,7 @@ impl Default for Target {
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectoryFitConfig {
+    /// The goal trajectory (default: the benchmark's sin(i / 23)).
     #[serde(default)]
     pub target: Target,
 }
@@ -69,6 +78,8 @@ impl TaskConfig for TrajectoryFitConfig {
     }
 }
 
+/// The live benchmark: a checked goal trajectory, one value per sample,
+/// and a reward buffer reused across rollouts.
 #[derive(Debug, Clone)]
 pub struct TrajectoryFit {
     target: Vec<f64>,
@@ -76,6 +87,8 @@ pub struct TrajectoryFit {
 }
 
 impl TrajectoryFit {
+    /// Evaluates `target` for a policy of `steps` samples (reading a file
+    /// relative to `ctx.base_dir`) and checks it: one finite value per sample.
     pub fn new(target: &Target, steps: usize, ctx: &BuildOptions) -> Result<Self> {
         let values: Vec<f64> = match target {
             Target::Sine { divisor, amplitude } => {
@@ -118,6 +131,7 @@ impl TrajectoryFit {
         })
     }
 
+    /// g_1..g_N.
     pub fn target(&self) -> &[f64] {
         &self.target
     }

@@ -6,8 +6,8 @@ use std::path::Path;
 
 use psearch_core::{Error, Rewards, Task, Trajectory};
 use psearch_tasks::ball_in_cup::{
-    BallInCup, BallInCupConfig, BallStart, EventKind, Recording, ScoredBy, Simulator, log_reward,
-    measure, score,
+    ALPHA, BallInCup, BallInCupConfig, BallStart, EventKind, Params, Recording, ScoredBy,
+    Simulator, log_reward, measure, score,
 };
 
 const G: f64 = 9.81;
@@ -32,7 +32,7 @@ fn no_drag() -> BallInCupConfig {
 }
 
 fn sim(cfg: &BallInCupConfig) -> Simulator {
-    Simulator::new(cfg.validate().unwrap())
+    Simulator::new(Params::new(cfg).unwrap())
 }
 
 /// Knot (string attachment) position for a cup rim at `cup`.
@@ -352,7 +352,7 @@ fn halving_the_time_step_keeps_a_bounce_off_the_rim() {
             Some(EventKind::Contact),
             "h = {h}"
         );
-        measure(&s, cfg.swing_direction, 150, 0.01)
+        measure(&s, &Params::new(&cfg).unwrap(), 150, 0.01)
     };
     let (a, b, c) = (run(0.001), run(0.0005), run(0.00025));
     eprintln!(
@@ -370,7 +370,7 @@ fn halving_the_time_step_keeps_a_bounce_off_the_rim() {
     let s = sim(&cfg)
         .simulate_with(&still(0.0, 0.0, 1.5, 0.01), start, &mut ())
         .unwrap();
-    let m = measure(&s, cfg.swing_direction, 150, 0.01);
+    let m = measure(&s, &Params::new(&cfg).unwrap(), 150, 0.01);
     assert_eq!(m.scored_by, ScoredBy::RimContact);
     assert!((m.d_mm - 45.0).abs() < 1e-6, "d = {}", m.d_mm);
     assert!(m.t_c < a.t_c);
@@ -406,7 +406,7 @@ fn a_ball_dropped_over_the_cup_is_caught() {
         Some(EventKind::Enter)
     );
     assert!(s.contacts >= 2, "it bounces on the bottom");
-    let m = measure(&s, cfg.swing_direction, 50, 0.01);
+    let m = measure(&s, &Params::new(&cfg).unwrap(), 50, 0.01);
     assert!((m.d_mm - 3.0).abs() < 1e-6 && m.caught);
     // Resting on the bottom: ball centre one radius (plus nothing) above it.
     assert!((s.ball_final[1] - (-cfg.cup_depth + cfg.ball_diameter / 2.0)).abs() < 1e-6);
@@ -426,14 +426,14 @@ fn a_ball_dropped_beside_the_cup_is_not_caught() {
         .simulate_with(&still(0.0, 0.0, 0.5, 0.01), start, &mut ())
         .unwrap();
     assert!(!s.caught);
-    let m = measure(&s, cfg.swing_direction, 50, 0.01);
+    let m = measure(&s, &Params::new(&cfg).unwrap(), 50, 0.01);
     assert!((m.d_mm + 100.0).abs() < 1e-6, "d = {}", m.d_mm);
 }
 
 #[test]
 fn a_miss_by_80_mm_is_worth_exp_minus_64() {
-    assert_eq!(log_reward(80.0), -64.0);
-    assert_eq!(log_reward(-80.0).exp(), (-64.0f64).exp());
+    assert_eq!(log_reward(ALPHA, 80.0), -64.0);
+    assert_eq!(log_reward(ALPHA, -80.0).exp(), (-64.0f64).exp());
     let steps = 350;
     let cfg = no_drag();
     let start = BallStart::At {
@@ -443,7 +443,7 @@ fn a_miss_by_80_mm_is_worth_exp_minus_64() {
     let s = sim(&cfg)
         .simulate_with(&still(0.0, 0.0, 3.5, 0.01), start, &mut ())
         .unwrap();
-    let m = measure(&s, cfg.swing_direction, steps, 0.01);
+    let m = measure(&s, &Params::new(&cfg).unwrap(), steps, 0.01);
     assert!((m.d_mm - 80.0).abs() < 1e-9);
     let out = score::outcome(&m, steps);
     let Rewards::Log(r) = &out.rewards else {
@@ -460,7 +460,7 @@ fn a_miss_by_80_mm_is_worth_exp_minus_64() {
         }
     }
     // Far misses stay finite in log form (exp(-0.01 d^2) is 0.0 beyond ~270 mm).
-    assert_eq!(log_reward(400.0), -1600.0);
+    assert_eq!(log_reward(ALPHA, 400.0), -1600.0);
     assert_eq!(out.success, Some(false));
     assert_eq!(
         out.measurement["d_mm"]
@@ -468,6 +468,66 @@ fn a_miss_by_80_mm_is_worth_exp_minus_64() {
             .map(|d| (d - 80.0).abs() < 1e-9),
         Some(true)
     );
+}
+
+/// The one finite log-reward of an outcome, and where it is.
+fn the_log_reward(out: &psearch_core::Outcome) -> (usize, f64) {
+    let Rewards::Log(r) = &out.rewards else {
+        panic!("ball-in-cup reports log rewards")
+    };
+    let finite: Vec<(usize, f64)> = r
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, v)| v.is_finite())
+        .collect();
+    assert_eq!(finite.len(), 1, "{finite:?}");
+    finite[0]
+}
+
+#[test]
+fn the_configured_reward_alpha_scores_evaluate_record_execute_and_rescore() {
+    // A miss by about 440 mm (the ball hangs under a cup held high) and the
+    // shipped demonstration's catch (d = -0.09 mm): d^2 large and small.
+    for tr in [still(0.5, 0.6, 3.5, 0.01), demo()] {
+        let base = BallInCupConfig::default();
+        let doubled = BallInCupConfig {
+            reward_alpha: 2.0 * base.reward_alpha,
+            ..base.clone()
+        };
+        assert_eq!(base.reward_alpha, ALPHA);
+        let mut one = BallInCup::new(&base).unwrap();
+        let mut two = BallInCup::new(&doubled).unwrap();
+        let (a, b) = (one.evaluate(&tr).unwrap(), two.evaluate(&tr).unwrap());
+        assert!(a.log_reward < 0.0, "d = {} mm", a.d_mm);
+        // The same trajectory, the same physics: only the reward differs.
+        assert_eq!((a.d_mm, a.reward_sample), (b.d_mm, b.reward_sample));
+        // Closed form: log r = -alpha d^2 at the reward sample.
+        assert_eq!(a.log_reward, -ALPHA * a.d_mm * a.d_mm);
+        assert_eq!(b.log_reward, -(2.0 * ALPHA) * b.d_mm * b.d_mm);
+        assert_eq!(b.log_reward, 2.0 * a.log_reward);
+        // record() scores as evaluate() does.
+        assert_eq!(one.record(&tr).unwrap().0, a);
+        assert_eq!(two.record(&tr).unwrap().0, b);
+        // The Task's execute agrees with both, in its rewards and its stored
+        // measurement.
+        let (out_a, out_b) = (one.execute(&tr, 0).unwrap(), two.execute(&tr, 0).unwrap());
+        assert_eq!(the_log_reward(&out_a), (a.reward_sample, a.log_reward));
+        assert_eq!(the_log_reward(&out_b), (b.reward_sample, b.log_reward));
+        assert_eq!(out_b.measurement["log_reward"].as_f64(), Some(b.log_reward));
+        assert_eq!(
+            serde_json::from_value::<psearch_tasks::ball_in_cup::Measurement>(
+                out_b.measurement.clone()
+            )
+            .unwrap(),
+            b
+        );
+        // Rescoring a stored measurement uses the rescoring task's alpha.
+        let rescored = two.score(&out_a.measurement, tr.steps()).unwrap();
+        assert_eq!(rescored, out_b);
+        let back = one.score(&out_b.measurement, tr.steps()).unwrap();
+        assert_eq!(back, out_a);
+    }
 }
 
 #[test]
@@ -620,7 +680,7 @@ fn bad_parameters_name_the_field() {
         ),
     ];
     for (cfg, key) in cases {
-        let e = cfg.validate().unwrap_err();
+        let e = Params::new(&cfg).unwrap_err();
         assert!(
             matches!(&e, Error::InvalidParameter { key: k, .. } if k == key),
             "{key}: {e}"
@@ -751,7 +811,7 @@ mod properties {
             let tr = motion(&amps, &freqs, &jerks);
             let (m, rec) = task.record(&tr).unwrap();
             let l = reach(&cfg);
-            let p = cfg.validate().unwrap();
+            let p = Params::new(&cfg).unwrap();
             for s in &rec.samples {
                 let k = knot(&cfg, [s.cup.x, s.cup.y]);
                 let len = ((s.ball.x - k[0]).powi(2) + (s.ball.y - k[1]).powi(2)).sqrt();
@@ -764,17 +824,17 @@ mod properties {
                     let u = (((rx - ax) * dx + (rz - az) * dz) / (dx * dx + dz * dz)).clamp(0.0, 1.0);
                     ((rx - ax - u * dx).powi(2) + (rz - az - u * dz).powi(2)).sqrt()
                 };
-                let (wx, top, bz) = (p.wall_x, -p.wall_half, p.bottom_z);
+                let (wx, top, bz) = (p.wall_x(), -p.wall_half(), p.bottom_z());
                 let clearance = seg(-wx, top, -wx, bz).min(seg(wx, top, wx, bz)).min(seg(-wx, bz, wx, bz));
-                prop_assert!(clearance >= p.ball_radius + p.wall_half - 1e-6, "ball in a wall by {} m at t = {}",
-                    p.ball_radius + p.wall_half - clearance, s.t);
+                prop_assert!(clearance >= p.ball_radius() + p.wall_half() - 1e-6, "ball in a wall by {} m at t = {}",
+                    p.ball_radius() + p.wall_half() - clearance, s.t);
             }
             prop_assert!(m.d_mm.is_finite() && m.t_c >= 0.0);
             let out = score::outcome(&m, tr.steps());
             let Rewards::Log(r) = &out.rewards else { panic!("log rewards") };
             prop_assert_eq!(r.len(), tr.steps());
             prop_assert_eq!(r.iter().filter(|v| v.is_finite()).count(), 1);
-            prop_assert_eq!(r[m.reward_sample], log_reward(m.d_mm));
+            prop_assert_eq!(r[m.reward_sample], log_reward(ALPHA, m.d_mm));
         }
     }
 }

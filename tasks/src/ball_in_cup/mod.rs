@@ -15,8 +15,26 @@
 //! type = "ball-in-cup"
 //! cup_depth = 0.08        # every field is optional; see BallInCupConfig
 //! ```
+//!
+//! # Modules, and which way they depend
+//!
+//! Dependencies run one way (`a -> b`: `a` uses `b`; a module uses only
+//! modules to its right, never one to its left):
+//!
+//! ```text
+//! render -> BallInCup (this module) -> score -> sim -> tracking -> params
+//! ```
+//!
+//! [`params`] (the config, its checked form and the default alpha) uses no
+//! other module here; [`tracking`] (the robot's reference and control
+//! loop) uses `params`; [`sim`] (the integrator) uses both; [`score`] (d,
+//! t_c and the reward, with the configured alpha) uses `params` and `sim`'s
+//! summary; the task ([`BallInCup`]) puts them together; [`render`] writes
+//! what the task recorded as a table and, with the `render` feature, as
+//! pictures.
 
 pub mod params;
+pub mod render;
 pub mod score;
 pub mod sim;
 pub mod tracking;
@@ -24,8 +42,8 @@ pub mod tracking;
 use psearch_core::config::{BuildContext, TaskConfig};
 use psearch_core::{Error, Outcome, Result, Task, Trajectory};
 
-pub use params::{BallInCupConfig, Params, SwingDirection};
-pub use score::{ALPHA, Measurement, ScoredBy, log_reward, measure};
+pub use params::{ALPHA, BallInCupConfig, MAX_DURATION, Params, SwingDirection};
+pub use score::{Measurement, ScoredBy, log_reward, measure};
 pub use sim::{BallStart, Event, EventKind, Recording, Sample, Simulator, Summary};
 
 #[typetag::serde(name = "ball-in-cup")]
@@ -43,23 +61,30 @@ impl TaskConfig for BallInCupConfig {
     }
 }
 
-/// The live task.
+/// The live task: the simulator for checked parameters. It scores every
+/// rollout with the configured `reward_alpha`, whether through
+/// [`Task::execute`], [`BallInCup::evaluate`] or [`BallInCup::record`].
 #[derive(Debug, Clone)]
 pub struct BallInCup {
     sim: Simulator,
-    alpha: f64,
 }
 
 impl BallInCup {
+    /// Checks `config` and sets up its simulation.
     pub fn new(config: &BallInCupConfig) -> Result<Self> {
         Ok(BallInCup {
-            alpha: config.reward_alpha,
-            sim: Simulator::new(config.validate()?),
+            sim: Simulator::new(Params::new(config)?),
         })
     }
 
+    /// The simulator (for other start states and observers).
     pub fn simulator(&self) -> &Simulator {
         &self.sim
+    }
+
+    /// The checked parameters.
+    pub fn params(&self) -> &Params {
+        self.sim.params()
     }
 
     /// Simulates and scores one trajectory.
@@ -67,7 +92,7 @@ impl BallInCup {
         let summary = self.sim.simulate(trajectory)?;
         Ok(measure(
             &summary,
-            self.sim.params().config.swing_direction,
+            self.params(),
             trajectory.steps(),
             trajectory.dt,
         ))
@@ -77,25 +102,8 @@ impl BallInCup {
     /// series (commanded and executed cup, ball, string state, events).
     pub fn record(&self, trajectory: &Trajectory) -> Result<(Measurement, Recording)> {
         let (summary, rec) = self.sim.simulate_recorded(trajectory, BallStart::Hanging)?;
-        let m = measure(
-            &summary,
-            self.sim.params().config.swing_direction,
-            trajectory.steps(),
-            trajectory.dt,
-        );
+        let m = measure(&summary, self.params(), trajectory.steps(), trajectory.dt);
         Ok((m, rec))
-    }
-}
-
-impl BallInCup {
-    /// The outcome of a measurement under this task's alpha:
-    /// log r = -alpha d^2 at the reward sample.
-    fn outcome(&self, m: Measurement, steps: usize) -> Outcome {
-        let m = Measurement {
-            log_reward: -self.alpha * m.d_mm * m.d_mm,
-            ..m
-        };
-        score::outcome(&m, steps)
     }
 }
 
@@ -105,7 +113,7 @@ impl Task for BallInCup {
             Error::Task(msg) => Error::Task(format!("rollout {rollout}: {msg}")),
             other => other,
         })?;
-        Ok(self.outcome(m, trajectory.steps()))
+        Ok(score::outcome(&m, trajectory.steps()))
     }
 
     /// Rewards from a stored measurement (its d_mm, reward sample and
@@ -120,7 +128,8 @@ impl Task for BallInCup {
         if !m.d_mm.is_finite() {
             return Err(Error::Task(format!("measurement with d_mm = {}", m.d_mm)));
         }
-        Ok(self.outcome(m, steps))
+        let m = m.with_alpha(self.params().reward_alpha());
+        Ok(score::outcome(&m, steps))
     }
 
     fn try_clone(&self) -> Option<Box<dyn Task>> {

@@ -1,21 +1,35 @@
-//! The `[task] type = "ball-in-cup"` table and its validated form.
+//! The `[task] type = "ball-in-cup"` table ([`BallInCupConfig`], plain
+//! data) and its validated form ([`Params`], the only thing the simulation
+//! accepts).
+//!
+//! This module is the root of the ball-in-cup modules' dependencies: it
+//! uses nothing else in `ball_in_cup`, and `tracking`, `sim`, `score` and
+//! the task use it.
 
 use psearch_core::error::check;
 use psearch_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
+/// The paper's alpha of the reward r = exp(-alpha d^2), per mm^2: the
+/// default of [`BallInCupConfig::reward_alpha`].
+pub const ALPHA: f64 = 0.01;
+
 /// Which way along x the ball is swung over the cup: a positive `d` means
 /// the ball came down beyond the cup in this direction ("too far").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum SwingDirection {
+    /// `"+x"`: the ball is swung towards +x; landing at larger x is too far.
     #[default]
     #[serde(rename = "+x")]
     PlusX,
+    /// `"-x"`: the ball is swung towards -x; landing at smaller x is too far.
     #[serde(rename = "-x")]
     MinusX,
 }
 
 impl SwingDirection {
+    /// +1 or -1: the factor that turns an x offset into a signed d
+    /// (positive: too far).
     pub fn sign(self) -> f64 {
         match self {
             SwingDirection::PlusX => 1.0,
@@ -26,7 +40,8 @@ impl SwingDirection {
 
 /// Physical and numerical parameters of the simulation, all in SI units
 /// (metres, seconds, kilograms). Every field has a default; unknown fields
-/// are refused.
+/// are refused. This is unchecked data: [`Params::new`] checks it, and
+/// only a [`Params`] can be simulated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BallInCupConfig {
@@ -88,7 +103,7 @@ pub struct BallInCupConfig {
 impl Default for BallInCupConfig {
     fn default() -> Self {
         BallInCupConfig {
-            reward_alpha: super::score::ALPHA,
+            reward_alpha: ALPHA,
             gravity: 9.81,
             ball_diameter: 0.040,
             ball_mass: 0.0333,
@@ -118,38 +133,39 @@ impl Default for BallInCupConfig {
 pub const MAX_DURATION: f64 = 3600.0;
 
 /// The parameters after validation, with the derived quantities the
-/// integrator uses.
-#[derive(Debug, Clone, PartialEq)]
+/// integrator uses. The fields are private: a `Params` exists only if
+/// [`Params::new`] accepted its config, and deserializing one (from the
+/// same keys as [`BallInCupConfig`]) runs the same checks.
+///
+/// ```
+/// use psearch_tasks::ball_in_cup::{BallInCupConfig, Params};
+/// let bad = BallInCupConfig { gravity: -9.81, ..Default::default() };
+/// assert!(Params::new(&bad).is_err());
+/// let p: Result<Params, _> = toml::from_str("gravity = -9.81");
+/// assert!(p.unwrap_err().to_string().contains("gravity"));
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "BallInCupConfig", into = "BallInCupConfig")]
 pub struct Params {
-    pub config: BallInCupConfig,
-    /// g, m/s^2.
-    pub g: f64,
-    /// Ball radius.
-    pub ball_radius: f64,
-    /// Maximum distance from the knot to the ball's centre.
-    pub reach: f64,
-    /// Half the distance between the walls' centre lines.
-    pub wall_x: f64,
-    /// Half the wall thickness.
-    pub wall_half: f64,
-    /// Depth of the bottom's centre line below the rim.
-    pub bottom_z: f64,
-    /// Knot position relative to the rim centre (beneath the bottom).
-    pub knot: [f64; 2],
-    /// Quadratic drag per unit mass: a_drag = -drag |v| v.
-    pub drag: f64,
-    /// Tracking gains.
-    pub kp: f64,
-    pub kd: f64,
-    /// Physics sub-steps per control period.
-    pub substeps: usize,
-    pub h: f64,
+    config: BallInCupConfig,
+    ball_radius: f64,
+    reach: f64,
+    wall_x: f64,
+    wall_half: f64,
+    bottom_z: f64,
+    knot: [f64; 2],
+    drag: f64,
+    kp: f64,
+    kd: f64,
+    substeps: usize,
+    h: f64,
 }
 
-impl BallInCupConfig {
-    /// Checks every value; errors name the field.
-    pub fn validate(&self) -> Result<Params> {
-        let c = self;
+impl Params {
+    /// Checks every value of `config` (errors name the field) and derives
+    /// the integrator's constants.
+    pub fn new(config: &BallInCupConfig) -> Result<Params> {
+        let c = config;
         check::positive("reward_alpha", c.reward_alpha)?;
         check::positive("gravity", c.gravity)?;
         check::positive("ball_diameter", c.ball_diameter)?;
@@ -158,9 +174,9 @@ impl BallInCupConfig {
         check::positive("rim_diameter", c.rim_diameter)?;
         check::positive("cup_depth", c.cup_depth)?;
         check::non_negative("wall_thickness", c.wall_thickness)?;
-        unit_interval("wall_restitution", c.wall_restitution)?;
+        check::in_range("wall_restitution", c.wall_restitution, 0.0, 1.0)?;
         check::non_negative("wall_friction", c.wall_friction)?;
-        unit_interval("string_restitution", c.string_restitution)?;
+        check::in_range("string_restitution", c.string_restitution, 0.0, 1.0)?;
         check::non_negative("drag_coefficient", c.drag_coefficient)?;
         check::non_negative("air_density", c.air_density)?;
         check::positive("max_velocity", c.max_velocity)?;
@@ -277,7 +293,6 @@ impl BallInCupConfig {
         let drag = 0.5 * c.air_density * c.drag_coefficient * area / c.ball_mass;
         Ok(Params {
             config: c.clone(),
-            g: c.gravity,
             ball_radius,
             reach,
             wall_x,
@@ -291,12 +306,105 @@ impl BallInCupConfig {
             h: c.control_period / substeps,
         })
     }
+
+    /// The config these parameters were checked from.
+    #[inline]
+    pub fn config(&self) -> &BallInCupConfig {
+        &self.config
+    }
+
+    /// alpha of the reward r = exp(-alpha d^2), per mm^2.
+    #[inline]
+    pub fn reward_alpha(&self) -> f64 {
+        self.config.reward_alpha
+    }
+
+    /// Gravity along -z, m/s^2.
+    #[inline]
+    pub fn gravity(&self) -> f64 {
+        self.config.gravity
+    }
+
+    /// Ball radius, m.
+    #[inline]
+    pub fn ball_radius(&self) -> f64 {
+        self.ball_radius
+    }
+
+    /// Largest distance from the knot to the ball's centre (string length
+    /// plus ball radius), m.
+    #[inline]
+    pub fn reach(&self) -> f64 {
+        self.reach
+    }
+
+    /// Half the distance between the centre lines of the cup's two walls, m.
+    #[inline]
+    pub fn wall_x(&self) -> f64 {
+        self.wall_x
+    }
+
+    /// Half the wall thickness, m.
+    #[inline]
+    pub fn wall_half(&self) -> f64 {
+        self.wall_half
+    }
+
+    /// Height of the bottom's centre line relative to the rim (negative), m.
+    #[inline]
+    pub fn bottom_z(&self) -> f64 {
+        self.bottom_z
+    }
+
+    /// The knot (where the string is tied, beneath the bottom) relative to
+    /// the rim centre, (x, z) in m.
+    #[inline]
+    pub fn knot(&self) -> [f64; 2] {
+        self.knot
+    }
+
+    /// Quadratic air drag per unit mass, 1/m: a_drag = -drag |v| v.
+    #[inline]
+    pub fn drag(&self) -> f64 {
+        self.drag
+    }
+
+    /// Proportional gain of the tracking loop, omega^2 in 1/s^2.
+    #[inline]
+    pub fn kp(&self) -> f64 {
+        self.kp
+    }
+
+    /// Derivative gain of the tracking loop, 2 zeta omega in 1/s.
+    #[inline]
+    pub fn kd(&self) -> f64 {
+        self.kd
+    }
+
+    /// Physics steps per control period.
+    #[inline]
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// The physics step actually integrated, `control_period / substeps`, s
+    /// (equal to `time_step` up to rounding).
+    #[inline]
+    pub fn physics_step(&self) -> f64 {
+        self.h
+    }
 }
 
-fn unit_interval(key: &str, v: f64) -> Result<f64> {
-    if v.is_finite() && (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err(Error::param(key, format!("must be in [0, 1], got {v}")))
+impl TryFrom<BallInCupConfig> for Params {
+    type Error = Error;
+
+    fn try_from(config: BallInCupConfig) -> Result<Params> {
+        Params::new(&config)
+    }
+}
+
+impl From<Params> for BallInCupConfig {
+    fn from(params: Params) -> BallInCupConfig {
+        params.config
     }
 }

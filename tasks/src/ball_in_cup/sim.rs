@@ -21,6 +21,8 @@
 //! Slow impacts (< `REST_SPEED`) are inelastic and a ball resting on the cup
 //! is kept out of its walls by projection, which avoids the endless
 //! bouncing (Zeno) of an exact event scheme.
+//!
+//! Depends on `params` and `tracking`; `score` and the task use it.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,12 +47,15 @@ pub const MAX_STEPS: f64 = 1e8;
 /// State of the string.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Mode {
+    /// Slack: the ball flies freely under gravity and drag.
     Slack,
     /// Taut, with the ball in the unit direction `u` from the knot and
     /// angular rate `omega` about it (positive: counter-clockwise in x-z,
     /// i.e. from straight down towards +x).
     Taut {
+        /// Unit vector from the knot to the ball's centre.
         u: V2,
+        /// Angular rate about the knot, rad/s.
         omega: f64,
     },
 }
@@ -58,8 +63,11 @@ pub enum Mode {
 /// The ball's state in the world frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ball {
+    /// Position of the ball's centre, m.
     pub p: V2,
+    /// Its velocity, m/s.
     pub v: V2,
+    /// Whether the string is taut (and the pendulum state if so).
     pub mode: Mode,
 }
 
@@ -67,8 +75,11 @@ pub struct Ball {
 /// acceleration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cup {
+    /// Position of the rim centre, m.
     pub p: V2,
+    /// Its velocity, m/s.
     pub v: V2,
+    /// Its acceleration over the current control period, m/s^2.
     pub a: V2,
 }
 
@@ -91,7 +102,9 @@ pub enum BallStart {
     /// At a given world position and velocity. The string is taut if the
     /// ball is at full reach and not moving inwards, slack otherwise.
     At {
+        /// The ball centre's (x, z), m.
         position: [f64; 2],
+        /// Its velocity, m/s.
         velocity: [f64; 2],
     },
 }
@@ -119,9 +132,13 @@ pub enum EventKind {
 /// One event with the state at its time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Event {
+    /// When it happened, s from the start.
     pub t: f64,
+    /// What happened.
     pub kind: EventKind,
+    /// The ball's centre then, m.
     pub ball: V2,
+    /// The rim centre then, m.
     pub cup: V2,
 }
 
@@ -129,19 +146,25 @@ pub struct Event {
 /// at the end.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
+    /// Time, s from the start.
     pub t: f64,
-    /// The commanded (reference) rim centre.
+    /// The commanded (reference) rim centre, m.
     pub commanded: V2,
-    /// The executed rim centre.
+    /// The executed rim centre, m.
     pub cup: V2,
+    /// The ball's centre, m.
     pub ball: V2,
+    /// The ball's velocity, m/s.
     pub ball_velocity: V2,
+    /// The string is taut.
     pub taut: bool,
 }
 
 /// Receives the time series; `()` ignores it (the learning loop's case).
 pub trait Observer {
+    /// Called at the start of every control period and once at the end.
     fn sample(&mut self, _s: &Sample) {}
+    /// Called at every event, in time order.
     fn event(&mut self, _e: &Event) {}
 }
 
@@ -150,7 +173,9 @@ impl Observer for () {}
 /// The full time series of one rollout (for rendering and CSV export).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Recording {
+    /// One sample per control period, plus the end.
     pub samples: Vec<Sample>,
+    /// Every event, in time order.
     pub events: Vec<Event>,
 }
 
@@ -168,9 +193,13 @@ impl Observer for Recording {
 /// centre is above the rim height (a hit on the rim), whichever is first.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Crossing {
+    /// t_c, s from the start.
     pub t: f64,
+    /// The ball's centre at t_c, m.
     pub ball: [f64; 2],
+    /// The ball's velocity at t_c, m/s.
     pub ball_velocity: [f64; 2],
+    /// The rim centre at t_c, m.
     pub cup: [f64; 2],
     /// t_c is a hit on the rim (the centre had not come down through it yet).
     pub rim_contact: bool,
@@ -179,9 +208,13 @@ pub struct Crossing {
 /// The closest the ball's centre came to the rim centre.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Approach {
+    /// When, s from the start.
     pub t: f64,
+    /// The distance between the ball's centre and the rim centre, m.
     pub distance: f64,
+    /// The ball's centre then, m.
     pub ball: [f64; 2],
+    /// The rim centre then, m.
     pub cup: [f64; 2],
 }
 
@@ -197,19 +230,27 @@ pub struct Summary {
     pub caught: bool,
     /// When the ball last came down into the cup, if it ended there.
     pub catch_time: Option<f64>,
+    /// End of the simulation (movement plus settle time), s.
     pub end_time: f64,
+    /// The ball's centre at the end, m.
     pub ball_final: [f64; 2],
+    /// The rim centre at the end, m.
     pub cup_final: [f64; 2],
-    /// Largest |executed - commanded| rim position, m, and when.
+    /// Largest |executed - commanded| rim position, m.
     pub max_tracking_deviation: f64,
+    /// When that largest deviation occurred, s.
     pub max_tracking_deviation_time: f64,
-    /// Time spent at the speed / acceleration limit, s.
+    /// Time spent at the speed limit, s.
     pub velocity_limited_time: f64,
+    /// Time spent at the acceleration limit, s.
     pub acceleration_limited_time: f64,
-    /// Peaks of the commanded (reference) motion.
+    /// Peak speed of the commanded (reference) motion, m/s.
     pub peak_commanded_speed: f64,
+    /// Peak acceleration of the commanded motion, m/s^2.
     pub peak_commanded_acceleration: f64,
+    /// Ball-cup impacts.
     pub contacts: usize,
+    /// Times the string snapped taut.
     pub string_snaps: usize,
     /// Largest excess of |ball - knot| over the string's reach seen at a
     /// step end, m (a diagnostic; 0 up to root-finding accuracy).
@@ -217,6 +258,7 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// The robot ran into its speed or acceleration limit at some point.
     pub fn limits_hit(&self) -> bool {
         self.velocity_limited_time > 0.0 || self.acceleration_limited_time > 0.0
     }
@@ -259,19 +301,21 @@ struct Run<'o, O: Observer> {
 }
 
 impl Simulator {
+    /// The integrator for checked parameters.
     pub fn new(params: Params) -> Self {
-        let knot = V2::new(params.knot[0], params.knot[1]);
+        let knot = V2::new(params.knot()[0], params.knot()[1]);
         Simulator {
-            g: V2::new(0.0, -params.g),
+            g: V2::new(0.0, -params.gravity()),
             knot,
-            reach: params.reach,
-            rho: params.ball_radius + params.wall_half,
-            wall_top: -params.wall_half,
-            rim_inner: params.config.rim_diameter / 2.0,
+            reach: params.reach(),
+            rho: params.ball_radius() + params.wall_half(),
+            wall_top: -params.wall_half(),
+            rim_inner: params.config().rim_diameter / 2.0,
             params,
         }
     }
 
+    /// The parameters it simulates.
     pub fn params(&self) -> &Params {
         &self.params
     }
@@ -301,11 +345,11 @@ impl Simulator {
     ) -> Result<Summary> {
         let reference = Reference::new(traj)?;
         let par = &self.params;
-        let period = par.config.control_period;
-        let h = par.h;
-        let end = reference.duration() + par.config.settle_time;
+        let period = par.config().control_period;
+        let h = par.physics_step();
+        let end = reference.duration() + par.config().settle_time;
         let periods = ((end / period) - 1e-9).ceil().max(1.0);
-        if periods * par.substeps as f64 > MAX_STEPS {
+        if periods * par.substeps() as f64 > MAX_STEPS {
             return Err(Error::Task(format!(
                 "ball-in-cup: {end} s at time_step {h} s would take more than {MAX_STEPS:e} steps"
             )));
@@ -370,7 +414,7 @@ impl Simulator {
                 v: tracker.v,
                 a,
             };
-            for _ in 0..par.substeps {
+            for _ in 0..par.substeps() {
                 self.step(&mut run, h);
             }
             tracker.p = run.cup.p;
@@ -482,10 +526,10 @@ impl Simulator {
 
     #[inline]
     fn drag_acc(&self, v: V2) -> V2 {
-        if self.params.drag == 0.0 {
+        if self.params.drag() == 0.0 {
             V2::zeros()
         } else {
-            v * (-self.params.drag * v.norm())
+            v * (-self.params.drag() * v.norm())
         }
     }
 
@@ -549,8 +593,8 @@ impl Simulator {
     /// to the rim centre.
     #[inline]
     fn distance(&self, rel: V2) -> (f64, V2) {
-        let wx = self.params.wall_x;
-        let bz = self.params.bottom_z;
+        let wx = self.params.wall_x();
+        let bz = self.params.bottom_z();
         let top = self.wall_top;
         let rho = self.rho;
         // Far from the cup: no need for the exact distance.
@@ -586,7 +630,7 @@ impl Simulator {
     /// The ball's centre is inside the cup (between the walls, below the rim,
     /// above the bottom).
     fn inside(&self, rel: V2) -> bool {
-        rel.x.abs() < self.rim_inner && rel.y < 0.0 && rel.y > self.params.bottom_z
+        rel.x.abs() < self.rim_inner && rel.y < 0.0 && rel.y > self.params.bottom_z()
     }
 
     #[inline]
@@ -718,7 +762,7 @@ impl Simulator {
                 EventKind::Contact => {
                     run.contacts += 1;
                     if run.first_down.is_none()
-                        && self.params.config.score_at_rim_contact
+                        && self.params.config().score_at_rim_contact
                         && at.p.y > cup_at.p.y
                     {
                         run.first_down = Some(Crossing {
@@ -729,7 +773,7 @@ impl Simulator {
                             rim_contact: true,
                         });
                     }
-                    self.collide(&at, &cup_at, self.params.config.wall_restitution)
+                    self.collide(&at, &cup_at, self.params.config().wall_restitution)
                 }
                 _ => Ball {
                     mode: Mode::Slack,
@@ -797,7 +841,7 @@ impl Simulator {
         let n = r / len;
         let rel = ball.v - cup.v;
         let vr = rel.dot(&n);
-        let e = self.params.config.string_restitution;
+        let e = self.params.config().string_restitution;
         let p = knot + n * self.reach;
         if vr > REST_SPEED && e > 0.0 {
             return Ball {
@@ -834,7 +878,7 @@ impl Simulator {
         let vt = rel - n * vn;
         let st = vt.norm();
         let friction = if st > 0.0 {
-            vt * (-(self.params.config.wall_friction * jn).min(st) / st)
+            vt * (-(self.params.config().wall_friction * jn).min(st) / st)
         } else {
             V2::zeros()
         };

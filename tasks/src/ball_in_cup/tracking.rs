@@ -2,12 +2,15 @@
 //! interpolated into a smooth reference, and a PD tracking loop with
 //! feed-forward, limited in Cartesian speed and acceleration, moves the
 //! end-effector (the cup's rim centre) after it.
+//!
+//! Depends on `params` only; `sim` uses it.
 
 use nalgebra::Vector2;
 use psearch_core::{Error, Result, Trajectory};
 
 use super::params::{MAX_DURATION, Params};
 
+/// A point or vector in the x-z plane (x horizontal, z up), m or m/s.
 pub type V2 = Vector2<f64>;
 
 /// Largest start coordinate accepted, m.
@@ -33,8 +36,11 @@ pub struct Reference<'a> {
 /// Position, velocity and acceleration of the reference at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefState {
+    /// Position, m.
     pub p: V2,
+    /// Velocity, m/s.
     pub v: V2,
+    /// Acceleration, m/s^2.
     pub a: V2,
 }
 
@@ -203,7 +209,9 @@ fn saturate(e: V2, cap: f64) -> V2 {
 /// The end-effector's state and the tracking loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tracker {
+    /// The end-effector's (rim centre's) position, m.
     pub p: V2,
+    /// Its velocity, m/s.
     pub v: V2,
     kp: f64,
     kd: f64,
@@ -214,7 +222,9 @@ pub struct Tracker {
 /// Which limits one control step ran into.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LimitFlags {
+    /// The speed limit cut the commanded acceleration.
     pub velocity: bool,
+    /// The acceleration limit clipped it.
     pub acceleration: bool,
 }
 
@@ -224,10 +234,10 @@ impl Tracker {
         Tracker {
             p,
             v: V2::zeros(),
-            kp: params.kp,
-            kd: params.kd,
-            v_max: params.config.max_velocity,
-            a_max: params.config.max_acceleration,
+            kp: params.kp(),
+            kd: params.kd(),
+            v_max: params.config().max_velocity,
+            a_max: params.config().max_acceleration,
         }
     }
 
