@@ -5,15 +5,19 @@ use std::path::Path;
 use nalgebra::DMatrix;
 use psearch_core::{Error, Result};
 
+/// A recorded movement: sample times and positions, parsed from CSV.
+///
+/// A checked one: at least 3 samples, strictly increasing times rebased to
+/// start at 0, every value finite. The fields are private so that only
+/// [`Demonstration::parse`] (or [`Demonstration::load`]) makes one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demonstration {
-    /// Sample times, seconds, starting at 0 (the file's first time is subtracted).
-    pub times: Vec<f64>,
-    /// One row per sample, one column per dimension.
-    pub positions: DMatrix<f64>,
+    times: Vec<f64>,
+    positions: DMatrix<f64>,
 }
 
 impl Demonstration {
+    /// Reads and parses the CSV file at `path`; errors name the file and line.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Self::parse(&text)
@@ -86,10 +90,23 @@ impl Demonstration {
         Ok(Demonstration { times, positions })
     }
 
+    /// Sample times, seconds, starting at 0 (the file's first time is
+    /// subtracted), strictly increasing.
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// The positions: one row per sample, one column per dimension.
+    pub fn positions(&self) -> &DMatrix<f64> {
+        &self.positions
+    }
+
+    /// Number of position columns.
     pub fn dims(&self) -> usize {
         self.positions.ncols()
     }
 
+    /// Time of the last sample, seconds (the first is at 0).
     pub fn duration(&self) -> f64 {
         *self.times.last().expect("at least 3 samples")
     }
@@ -99,8 +116,8 @@ impl Demonstration {
         self.duration() / (self.times.len() - 1) as f64
     }
 
-    /// First derivative of column `d` by second-order finite differences on
-    /// the (possibly uneven) sample times.
+    /// First derivative of the samples `y` at `times` by second-order
+    /// finite differences on the (possibly uneven) grid.
     pub fn derivative(times: &[f64], y: &[f64]) -> Vec<f64> {
         let n = y.len();
         let mut out = vec![0.0; n];

@@ -59,6 +59,7 @@ pub struct DmpConfig {
     /// D (default 2 sqrt(K): critical damping).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping: Option<f64>,
+    /// Temporal scaling tau (1: the movement takes `duration`).
     #[serde(default = "one")]
     pub tau: f64,
     /// Phase decay rate.
@@ -101,10 +102,14 @@ impl PolicyConfig for DmpConfig {
     }
 }
 
+/// The live DMP: start, goal and gains checked, the initial weights fitted,
+/// the basis and forcing features precomputed.
 #[derive(Debug, Clone)]
 pub struct Dmp {
     kernels: usize,
     dt: f64,
+    /// The configured (or demonstrated) movement length, s.
+    duration: f64,
     k: f64,
     d: f64,
     tau: f64,
@@ -125,6 +130,8 @@ fn vector_key(key: &str, v: &[f64], dims: usize) -> Result<()> {
 }
 
 impl Dmp {
+    /// Checks `cfg`, loads its demonstration (relative to `ctx.base_dir`)
+    /// if it has one and fits the initial weights to it.
     pub fn new(cfg: &DmpConfig, ctx: &BuildOptions) -> Result<Self> {
         check::at_least("kernels", cfg.kernels, 1)?;
         check::positive("stiffness", cfg.stiffness)?;
@@ -140,14 +147,14 @@ impl Dmp {
         };
         let endpoint = |row: usize| -> Option<Vec<f64>> {
             demo.as_ref()
-                .map(|d| (0..d.dims()).map(|j| d.positions[(row, j)]).collect())
+                .map(|d| (0..d.dims()).map(|j| d.positions()[(row, j)]).collect())
         };
         let start = cfg
             .start
             .clone()
             .or_else(|| endpoint(0))
             .ok_or_else(|| Error::param("start", "needed when there is no demonstration"))?;
-        let last = demo.as_ref().map_or(0, |d| d.positions.nrows() - 1);
+        let last = demo.as_ref().map_or(0, |d| d.positions().nrows() - 1);
         let goal = cfg
             .goal
             .clone()
@@ -201,6 +208,7 @@ impl Dmp {
         let mut dmp = Dmp {
             kernels: cfg.kernels,
             dt,
+            duration,
             k: cfg.stiffness,
             d: damping,
             tau: cfg.tau,
@@ -212,7 +220,7 @@ impl Dmp {
             phase,
         };
         if let Some(d) = &demo {
-            let phases: Vec<f64> = d.times.iter().map(|&t| phase_at(t)).collect();
+            let phases: Vec<f64> = d.times().iter().map(|&t| phase_at(t)).collect();
             let mut design = kernels::normalized_basis(&phases, &c, &h, 0.5);
             for (i, &s) in phases.iter().enumerate() {
                 design.row_mut(i).scale_mut(s);
@@ -235,12 +243,12 @@ impl Dmp {
         phases: &[f64],
     ) -> Result<DVector<f64>> {
         let mut theta = DVector::zeros(self.theta0.len());
-        let n = demo.positions.nrows();
+        let n = demo.positions().nrows();
         for dim in 0..self.start.len() {
-            let x: Vec<f64> = demo.positions.column(dim).iter().copied().collect();
+            let x: Vec<f64> = demo.positions().column(dim).iter().copied().collect();
             let (x0, xg) = (x[0], x[n - 1]);
-            let xd = Demonstration::derivative(&demo.times, &x);
-            let xdd = Demonstration::derivative(&demo.times, &xd);
+            let xd = Demonstration::derivative(demo.times(), &x);
+            let xdd = Demonstration::derivative(demo.times(), &xd);
             // v = tau x', tau v' = tau^2 x''
             let target = DVector::from_fn(n, |t, _| {
                 (self.tau * self.tau * xdd[t] + self.d * self.tau * xd[t]) / self.k - (xg - x[t])
@@ -254,11 +262,9 @@ impl Dmp {
         Ok(theta)
     }
 
+    /// x_0 per dimension.
     pub fn start(&self) -> &[f64] {
         &self.start
-    }
-    pub fn goal(&self) -> &[f64] {
-        &self.goal
     }
 }
 
@@ -274,6 +280,15 @@ impl PolicyRepresentation for Dmp {
     }
     fn dt(&self) -> f64 {
         self.dt
+    }
+    /// The configured `duration` (else the demonstration's), not
+    /// `steps * dt`: steps is `duration / dt` rounded.
+    fn duration(&self) -> f64 {
+        self.duration
+    }
+    /// x_g.
+    fn goal(&self) -> Option<DVector<f64>> {
+        Some(DVector::from_column_slice(&self.goal))
     }
     fn initial_theta(&self) -> DVector<f64> {
         self.theta0.clone()
@@ -390,13 +405,35 @@ mod tests {
         assert_eq!((p.dims(), p.steps()), (2, 400));
         let tr = p.rollout(&p.initial_theta()).unwrap();
         let demo = Demonstration::parse(&csv).unwrap();
+        // Without a configured duration and goal: the demonstration's.
+        assert_eq!(p.duration(), demo.duration());
+        assert_eq!(p.duration(), dur);
+        let last = demo.positions().row(400).transpose();
+        assert_eq!(p.goal(), Some(last));
         let mut worst: f64 = 0.0;
         for t in 0..tr.steps() {
             for d in 0..2 {
-                worst = worst.max((tr.positions[(t, d)] - demo.positions[(t + 1, d)]).abs());
+                worst = worst.max((tr.positions[(t, d)] - demo.positions()[(t + 1, d)]).abs());
             }
         }
         assert!(worst < 2e-3, "worst deviation {worst} m");
+    }
+
+    #[test]
+    fn duration_and_goal_are_the_configured_ones() {
+        // 1 s in 3 ms steps: 333 samples, the last at 0.999 s.
+        let cfg = DmpConfig {
+            duration: Some(1.0),
+            dt: Some(0.003),
+            start: Some(vec![0.2, -0.1]),
+            goal: Some(vec![1.5, 0.4]),
+            ..Default::default()
+        };
+        let p: Box<dyn PolicyRepresentation> = cfg.build(&BuildContext::standalone()).unwrap();
+        assert_eq!(p.steps(), 333);
+        assert!((p.steps() as f64 * p.dt() - 0.999).abs() < 1e-12);
+        assert_eq!(p.duration(), 1.0);
+        assert_eq!(p.goal(), Some(DVector::from_vec(vec![1.5, 0.4])));
     }
 
     #[test]

@@ -44,19 +44,23 @@ fn d_nominal() -> f64 {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IjspeertConfig {
+    /// Kernels per dimension (default 10).
     #[serde(default = "d_kernels")]
     pub kernels: usize,
     /// Episode length T, seconds.
     #[serde(default = "d_duration")]
     pub duration: f64,
+    /// Integration and sample step, seconds (default 0.005).
     #[serde(default = "d_dt")]
     pub dt: f64,
-    /// y0 per dimension (default: the demonstration's first sample, else [0]).
+    /// y0 per dimension (default: the demonstration's first sample, else `[0]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start: Option<Vec<f64>>,
-    /// G per dimension (default: the demonstration's last sample, else [1]).
+    /// G per dimension (default: the demonstration's last sample, else `[1]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub goal: Option<Vec<f64>>,
+    /// alpha_z, the transformation system's gain (default 25);
+    /// beta_z, alpha_x and alpha_g follow from it.
     #[serde(default = "d_alpha_z")]
     pub alpha_z: f64,
     /// The primitive's nominal length; tau = nominal_duration / duration.
@@ -100,6 +104,8 @@ impl PolicyConfig for IjspeertConfig {
 pub struct Ijspeert {
     kernels: usize,
     dt: f64,
+    /// The configured episode length T, s.
+    duration: f64,
     tau: f64,
     alpha_z: f64,
     beta_z: f64,
@@ -116,6 +122,8 @@ pub struct Ijspeert {
 }
 
 impl Ijspeert {
+    /// Checks `cfg`, loads its demonstration (relative to `ctx.base_dir`)
+    /// if it has one and fits the initial weights to it.
     pub fn new(cfg: &IjspeertConfig, ctx: &BuildOptions) -> Result<Self> {
         check::at_least("kernels", cfg.kernels, 1)?;
         check::positive("duration", cfg.duration)?;
@@ -136,8 +144,8 @@ impl Ijspeert {
         let endpoint = |last: bool, fallback: f64| -> Vec<f64> {
             match &demo {
                 Some(d) => {
-                    let row = if last { d.positions.nrows() - 1 } else { 0 };
-                    (0..d.dims()).map(|j| d.positions[(row, j)]).collect()
+                    let row = if last { d.positions().nrows() - 1 } else { 0 };
+                    (0..d.dims()).map(|j| d.positions()[(row, j)]).collect()
                 }
                 None => vec![fallback],
             }
@@ -171,6 +179,7 @@ impl Ijspeert {
         let mut p = Ijspeert {
             kernels: cfg.kernels,
             dt: cfg.dt,
+            duration: cfg.duration,
             tau,
             alpha_z,
             beta_z: alpha_z / 4.0,
@@ -204,7 +213,7 @@ impl Ijspeert {
     fn fit(&self, demo: &Demonstration) -> Result<DVector<f64>> {
         let alpha_x = self.alpha_z / 3.0;
         let phases: Vec<f64> = demo
-            .times
+            .times()
             .iter()
             .map(|t| (-self.tau * alpha_x * t).exp())
             .collect();
@@ -214,9 +223,9 @@ impl Ijspeert {
         }
         let mut theta = DVector::zeros(self.theta0.len());
         for d in 0..self.start.len() {
-            let y: Vec<f64> = demo.positions.column(d).iter().copied().collect();
-            let yd = Demonstration::derivative(&demo.times, &y);
-            let ydd = Demonstration::derivative(&demo.times, &yd);
+            let y: Vec<f64> = demo.positions().column(d).iter().copied().collect();
+            let yd = Demonstration::derivative(demo.times(), &y);
+            let ydd = Demonstration::derivative(demo.times(), &yd);
             let target = DVector::from_fn(y.len(), |t, _| {
                 ydd[t] / self.tau.powi(2)
                     - self.alpha_z * (self.beta_z * (self.goal[d] - y[t]) - yd[t] / self.tau)
@@ -252,6 +261,15 @@ impl PolicyRepresentation for Ijspeert {
     }
     fn dt(&self) -> f64 {
         self.dt
+    }
+    /// The configured T, not `steps * dt`: the primitive takes
+    /// `T / dt + 1` steps (1.005 s of samples for the benchmark's T = 1 s).
+    fn duration(&self) -> f64 {
+        self.duration
+    }
+    /// G.
+    fn goal(&self) -> Option<DVector<f64>> {
+        Some(DVector::from_column_slice(&self.goal))
     }
     fn initial_theta(&self) -> DVector<f64> {
         self.theta0.clone()
@@ -301,6 +319,25 @@ mod tests {
             let s: f64 = p.basis().row(t).sum();
             assert!((s - 1.0).abs() < 1e-8, "row {t} sums to {s}");
         }
+    }
+
+    #[test]
+    fn duration_and_goal_are_the_configured_ones() {
+        // The benchmark's T = 1 s takes 201 steps of 5 ms: 1.005 s of samples.
+        let p = benchmark();
+        assert_eq!(p.steps(), 201);
+        assert!((p.steps() as f64 * p.dt() - 1.005).abs() < 1e-12);
+        assert_eq!(p.duration(), 1.0);
+        assert_eq!(p.goal(), Some(DVector::from_vec(vec![1.0])));
+        let cfg = IjspeertConfig {
+            duration: 0.7,
+            start: Some(vec![0.3, 0.0]),
+            goal: Some(vec![-1.2, 0.5]),
+            ..Default::default()
+        };
+        let p: Box<dyn PolicyRepresentation> = cfg.build(&BuildContext::standalone()).unwrap();
+        assert_eq!(p.duration(), 0.7);
+        assert_eq!(p.goal(), Some(DVector::from_vec(vec![-1.2, 0.5])));
     }
 
     #[test]

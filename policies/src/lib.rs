@@ -4,6 +4,13 @@
 //! - [`dmp`]: the paper's DMP, Eq. (1)-(2), learned from a demonstration.
 //! - [`ijspeert`]: the 2007 Schaal-Ijspeert-Hoffmann primitive that the
 //!   trajectory-fitting benchmark (Fig. 3) uses.
+//! - [`demonstration`]: the CSV a primitive's initial weights, start, goal
+//!   and duration can be learned from.
+//!
+//! Both report their configured duration and goal through
+//! [`PolicyRepresentation::duration`](psearch_core::PolicyRepresentation::duration)
+//! and [`goal`](psearch_core::PolicyRepresentation::goal).
+#![deny(missing_docs)]
 
 pub mod demonstration;
 pub mod dmp;
