@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use psearch_core::Experiment;
 use psearch_explorers as _;
 use psearch_policies as _;
+use psearch_updaters as _;
 use psearch_tasks::ball_in_cup::render::{
     ball_in_cup_config, record_experiment, write_ball_in_cup_csv,
 };
