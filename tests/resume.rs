@@ -378,6 +378,20 @@ fn a_run_started_with_a_bare_file_name_resumes_from_anywhere() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(final_theta(&work.join("run")), theta);
+    // An edited demonstration is named, before anything is replayed.
+    let demo = read(&work.join("demo.csv"));
+    let last = demo.trim_end().rsplit('\n').next().unwrap().to_string();
+    std::fs::write(work.join("demo.csv"), format!("{demo}{last}\n")).unwrap();
+    let journal = read(&work.join("run/journal.jsonl"));
+    let o = bin()
+        .args(["resume", work.join("run").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("demo.csv: this input file changed"), "{e}");
+    assert_eq!(read(&work.join("run/journal.jsonl")), journal);
+    std::fs::write(work.join("demo.csv"), &demo).unwrap();
     let o = bin()
         .current_dir(std::env::temp_dir())
         .args([

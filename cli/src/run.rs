@@ -74,6 +74,7 @@ pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
         name,
         config,
         base_dir,
+        inputs,
         ..
     } = &contents.header
     else {
@@ -86,6 +87,11 @@ pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
             "{}: config.toml differs from the config this run started with (in its journal); a run resumes only with its own config",
             dir.display()
         )));
+    }
+    // Before anything is rebuilt: a changed demonstration would otherwise
+    // show up only as rollouts that do not match.
+    for input in inputs {
+        input.check_unchanged()?;
     }
     let options = BuildOptions {
         base_dir: base_dir.clone(),
@@ -145,7 +151,12 @@ pub fn create_run(
     create_dir(out)?;
     let journal = Journal::create(
         out,
-        &Record::header(&loaded.name(), &config, &loaded.context.base_dir),
+        &Record::header(
+            &loaded.name(),
+            &config,
+            &loaded.context.base_dir,
+            &loaded.context.resolved.paths(),
+        )?,
         sync,
     )?;
     write_atomic(&out.join("config.toml"), &config)?;

@@ -32,16 +32,51 @@ pub struct BuildOptions {
     pub assume_yes: bool,
     /// Go through everything but the motion (`--dry-run`).
     pub dry_run: bool,
+    /// Every path a component resolved while it was built (its input files),
+    /// so a run can record what it was built from.
+    pub resolved: ResolvedPaths,
 }
 
 impl BuildOptions {
-    /// `path` resolved against [`BuildOptions::base_dir`] (absolute paths unchanged).
+    /// `path` resolved against [`BuildOptions::base_dir`] (absolute paths
+    /// unchanged), and recorded in [`BuildOptions::resolved`].
     pub fn resolve(&self, path: &Path) -> PathBuf {
-        if path.is_absolute() {
+        let full = if path.is_absolute() {
             path.to_path_buf()
         } else {
             self.base_dir.join(path)
+        };
+        self.resolved.push(&full);
+        full
+    }
+}
+
+/// The paths components resolved during a build, in order, without repeats.
+#[derive(Debug, Default)]
+pub struct ResolvedPaths(std::sync::Mutex<Vec<PathBuf>>);
+
+impl ResolvedPaths {
+    const fn new() -> Self {
+        ResolvedPaths(std::sync::Mutex::new(Vec::new()))
+    }
+
+    fn push(&self, path: &Path) {
+        if let Ok(mut v) = self.0.lock()
+            && !v.iter().any(|p| p == path)
+        {
+            v.push(path.to_path_buf());
         }
+    }
+
+    /// The paths so far.
+    pub fn paths(&self) -> Vec<PathBuf> {
+        self.0.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+}
+
+impl Clone for ResolvedPaths {
+    fn clone(&self) -> Self {
+        ResolvedPaths(std::sync::Mutex::new(self.paths()))
     }
 }
 
@@ -60,6 +95,7 @@ static STANDALONE_OPTIONS: BuildOptions = BuildOptions {
     base_dir: PathBuf::new(),
     assume_yes: false,
     dry_run: false,
+    resolved: ResolvedPaths::new(),
 };
 static STANDALONE_SETTINGS: LoopSettings = LoopSettings::DEFAULT;
 

@@ -81,6 +81,10 @@ pub enum Record {
         config: String,
         /// Where the config's relative paths resolve.
         base_dir: PathBuf,
+        /// The input files the components read (a demonstration, a target),
+        /// with a hash of their contents, so a resume can say which changed.
+        #[serde(default)]
+        inputs: Vec<InputFile>,
     },
     /// An executed rollout.
     Rollout {
@@ -97,15 +101,21 @@ pub enum Record {
 }
 
 impl Record {
-    /// The header of a new run's journal.
-    pub fn header(name: &str, config: &str, base_dir: &Path) -> Self {
-        Record::Header {
+    /// The header of a new run's journal; `inputs`: the paths its
+    /// components resolved (the files among them are hashed).
+    pub fn header(name: &str, config: &str, base_dir: &Path, inputs: &[PathBuf]) -> Result<Self> {
+        Ok(Record::Header {
             format: FORMAT,
             psearch_version: env!("CARGO_PKG_VERSION").into(),
             name: name.into(),
             config: config.into(),
             base_dir: std::path::absolute(base_dir).unwrap_or_else(|_| base_dir.to_path_buf()),
-        }
+            inputs: inputs
+                .iter()
+                .filter(|p| p.is_file())
+                .map(|p| InputFile::read(p))
+                .collect::<Result<_>>()?,
+        })
     }
 
     /// The record of a rollout, stamped with the current time.
@@ -122,6 +132,47 @@ impl Record {
                 .map(|d| d.as_secs_f64())
                 .unwrap_or(0.0),
         }
+    }
+}
+
+/// An input file of a run and a hash of its contents (64-bit FNV-1a, hex).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputFile {
+    /// The file, absolute.
+    pub path: PathBuf,
+    /// FNV-1a of its bytes: enough to notice an edit, not a security measure.
+    pub fnv1a: String,
+}
+
+impl InputFile {
+    /// Reads and hashes `path`.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in bytes {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        Ok(InputFile {
+            path: std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf()),
+            fnv1a: format!("{h:016x}"),
+        })
+    }
+
+    /// An error naming the file if it is missing or no longer what the run read.
+    pub fn check_unchanged(&self) -> Result<()> {
+        if !self.path.is_file() {
+            return Err(Error::Journal(format!(
+                "{}: an input file of this run is missing; a run resumes only with the inputs it started from",
+                self.path.display()
+            )));
+        }
+        if InputFile::read(&self.path)?.fnv1a != self.fnv1a {
+            return Err(Error::Journal(format!(
+                "{}: this input file changed since the run started (its contents differ); a run resumes only with the inputs it started from",
+                self.path.display()
+            )));
+        }
+        Ok(())
     }
 }
 

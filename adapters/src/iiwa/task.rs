@@ -128,6 +128,7 @@ impl IiwaTask {
             base_dir: base_dir.to_path_buf(),
             assume_yes,
             dry_run,
+            ..Default::default()
         };
         Ok(Self::new(
             IiwaSettings::new(config, &options)?,
