@@ -22,6 +22,7 @@
 
 pub use psearch_adapters as adapters;
 /// The virtual iiwa's ball-in-cup camera (`psearch iiwa-sim --config`).
+#[cfg(feature = "cli")]
 pub use psearch_adapters::iiwa::sim::virtual_camera;
 pub use psearch_core::*;
 pub use psearch_explorers as explorers;
@@ -29,17 +30,26 @@ pub use psearch_policies as policies;
 pub use psearch_tasks as tasks;
 pub use psearch_updaters as updaters;
 
+// The command line and what only it needs (feature `cli`, on by default;
+// without it the facade links no clap, plotters or indicatif).
+#[cfg(feature = "cli")]
 pub mod cli;
-#[doc = include_str!("guide.md")]
-pub mod guide {}
+#[cfg(feature = "cli")]
 pub mod external;
+#[cfg(feature = "cli")]
 pub mod plot;
 /// Ball-in-cup rollouts as SVG/PNG pictures and CSV tables (`psearch render`):
 /// the tasks crate's renderer, with its `render` feature on.
+#[cfg(feature = "cli")]
 pub use psearch_tasks::ball_in_cup::render;
+#[cfg(feature = "cli")]
 pub mod run;
-pub mod stats;
+#[cfg(feature = "cli")]
 pub mod sweep;
+
+#[doc = include_str!("guide.md")]
+pub mod guide {}
+pub mod stats;
 
 /// Keeps psearch's own components registered in the final binary: the
 /// linker keeps a library's typetag registrations only when something in it

@@ -11,11 +11,10 @@
 use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use psearch_core::files::{CurveFile, RunSummary, SummaryFile, create_dir, write_atomic};
-use psearch_core::journal::{self, FILE, Journal, Record, SyncPolicy};
-use psearch_core::{
-    BuildOptions, Error, Experiment, Learner, LoadedExperiment, Observer, Result, Rollout,
-};
+use psearch_core::files::{CurveFile, RunSummary, SummaryFile};
+use psearch_core::journal::{FILE, Journal, SyncPolicy};
+pub use psearch_core::journal::{Reopened, create_run, holds_results, reopen};
+use psearch_core::{BuildOptions, Error, Learner, LoadedExperiment, Observer, Result, Rollout};
 
 use crate::plot::{Series, learning_curves};
 use crate::stats::spread;
@@ -53,63 +52,6 @@ pub fn run_experiment(
     )
 }
 
-/// A run's folder reopened: its name and a learner replayed to where the
-/// journal ends (a torn last record dropped from the file).
-pub struct Reopened {
-    /// The experiment's name.
-    pub name: String,
-    /// The learner, replayed.
-    pub learner: Learner,
-    /// The config the run started with.
-    pub loaded: LoadedExperiment,
-    /// The journal's records after its header.
-    pub records: Vec<Record>,
-}
-
-/// Reads DIR's journal and replays it through a learner built from the
-/// config the run started with. `options` carries --yes / --dry-run.
-pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
-    let contents = journal::read(dir)?;
-    let Record::Header {
-        name,
-        config,
-        base_dir,
-        inputs,
-        ..
-    } = &contents.header
-    else {
-        return Err(Error::Journal("journal without a header".into()));
-    };
-    let on_disk = std::fs::read_to_string(dir.join("config.toml"))
-        .map_err(|e| Error::io(dir.join("config.toml"), e))?;
-    if on_disk != *config {
-        return Err(Error::Journal(format!(
-            "{}: config.toml differs from the config this run started with (in its journal); a run resumes only with its own config",
-            dir.display()
-        )));
-    }
-    // Before anything is rebuilt: a changed demonstration would otherwise
-    // show up only as rollouts that do not match.
-    for input in inputs {
-        input.check_unchanged()?;
-    }
-    let options = BuildOptions {
-        base_dir: base_dir.clone(),
-        ..options
-    };
-    let loaded = Experiment::parse(config, &[], options)?;
-    let mut learner = loaded.experiment.build(&loaded.context)?;
-    journal::replay(&mut learner, &contents.records, None)?;
-    // Only a journal that replayed is repaired: a refused one stays as it was.
-    journal::repair(dir, &contents)?;
-    Ok(Reopened {
-        name: name.clone(),
-        learner,
-        loaded,
-        records: contents.records,
-    })
-}
-
 /// `psearch resume DIR`: replays the journal (dropping a torn last record)
 /// and runs on to the end. A run that already ended just rewrites its files.
 pub fn resume(
@@ -124,43 +66,6 @@ pub fn resume(
     let sync = sync.unwrap_or_else(|| SyncPolicy::for_task(learner.task_is_simulated()));
     let journal = Journal::open(&dir.join(FILE), sync)?;
     drive(&name, &mut learner, journal, dir, progress)
-}
-
-/// Whether `dir` already holds a run's files (journal, summary or curve).
-pub fn holds_results(dir: &Path) -> bool {
-    [FILE, RunSummary::FILE, CurveFile::FILE]
-        .iter()
-        .any(|f| dir.join(f).exists())
-}
-
-/// Creates a run's folder: journal header, resolved config. Refuses a
-/// folder that holds a run unless `force`.
-pub fn create_run(
-    loaded: &LoadedExperiment,
-    out: &Path,
-    force: bool,
-    sync: SyncPolicy,
-) -> Result<Journal> {
-    if !force && holds_results(out) {
-        return Err(Error::Protocol(format!(
-            "{} already holds a run; resume it with `psearch resume {0}`, choose another --out, or pass --force",
-            out.display()
-        )));
-    }
-    let config = loaded.resolved_toml()?;
-    create_dir(out)?;
-    let journal = Journal::create(
-        out,
-        &Record::header(
-            &loaded.name(),
-            &config,
-            &loaded.context.base_dir,
-            &loaded.context.resolved.paths(),
-        )?,
-        sync,
-    )?;
-    write_atomic(&out.join("config.toml"), &config)?;
-    Ok(journal)
 }
 
 /// Runs the learner to its end, journaling and plotting as it goes.
