@@ -55,30 +55,15 @@ enum Command {
         /// Replace a run already in DIR.
         #[arg(long)]
         force: bool,
-        /// Answer yes to every operator confirmation. Only for the virtual robot and tests:
-        /// never use it with a real robot.
-        #[arg(long)]
-        yes: bool,
-        /// Go through everything but the robot's motion.
-        #[arg(long)]
-        dry_run: bool,
-        /// When the journal is synced to disk (default: every rollout for a robot or an outside
-        /// executor, batched for a simulation).
-        #[arg(long, value_enum)]
-        journal_sync: Option<JournalSync>,
+        #[command(flatten)]
+        execution: Execution,
     },
     /// Continue a run that was stopped (killed, crashed, power cut) from its journal; it ends
     /// with the same curve and final theta as the run left alone.
     Resume {
         dir: PathBuf,
-        /// Answer yes to every operator confirmation (virtual robot and tests only).
-        #[arg(long)]
-        yes: bool,
-        #[arg(long)]
-        dry_run: bool,
-        /// When the journal is synced to disk (default as for `run`).
-        #[arg(long, value_enum)]
-        journal_sync: Option<JournalSync>,
+        #[command(flatten)]
+        execution: Execution,
     },
     /// Write the next rollout of a run executed by other software to DIR/next.json and
     /// DIR/next.csv (starting the run from --config the first time).
@@ -176,6 +161,37 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
+}
+
+/// How `run` and `resume` execute: the operator's answers, the robot's
+/// motion, the journal's syncing.
+#[derive(clap::Args)]
+struct Execution {
+    /// Answer yes to every operator confirmation. Only for the virtual robot and tests:
+    /// never use it with a real robot.
+    #[arg(long)]
+    yes: bool,
+    /// Go through everything but the robot's motion.
+    #[arg(long)]
+    dry_run: bool,
+    /// When the journal is synced to disk (default: every rollout for a robot or an outside
+    /// executor, batched for a simulation).
+    #[arg(long, value_enum)]
+    journal_sync: Option<JournalSync>,
+}
+
+impl Execution {
+    fn options(&self, base: BuildOptions) -> BuildOptions {
+        BuildOptions {
+            assume_yes: self.yes,
+            dry_run: self.dry_run,
+            ..base
+        }
+    }
+
+    fn sync(&self) -> Option<SyncPolicy> {
+        self.journal_sync.map(SyncPolicy::from)
+    }
 }
 
 /// `--journal-sync`.
@@ -294,19 +310,13 @@ fn execute(cli: Cli) -> Result<()> {
             seed,
             mut overrides,
             force,
-            yes,
-            dry_run,
-            journal_sync,
+            execution,
         } => {
             if let Some(s) = seed {
                 overrides.push(format!("seed={s}"));
             }
             let mut loaded = Experiment::load(&config, &overrides)?;
-            loaded.context = BuildOptions {
-                assume_yes: yes,
-                dry_run,
-                ..loaded.context
-            };
+            loaded.context = execution.options(loaded.context);
             let learner = loaded
                 .experiment
                 .build(&loaded.context)
@@ -318,7 +328,7 @@ fn execute(cli: Cli) -> Result<()> {
                     out: out.clone(),
                     force,
                     progress,
-                    sync: journal_sync.map(SyncPolicy::from),
+                    sync: execution.sync(),
                 },
             )
             .with_context(|| {
@@ -337,20 +347,10 @@ fn execute(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Command::Resume {
-            dir,
-            yes,
-            dry_run,
-            journal_sync,
-        } => {
-            let context = BuildOptions {
-                assume_yes: yes,
-                dry_run,
-                ..Default::default()
-            };
-            let summary =
-                crate::run::resume(&dir, context, progress, journal_sync.map(SyncPolicy::from))
-                    .with_context(|| format!("resume {}", dir.display()))?;
+        Command::Resume { dir, execution } => {
+            let options = execution.options(BuildOptions::default());
+            let summary = crate::run::resume(&dir, options, progress, execution.sync())
+                .with_context(|| format!("resume {}", dir.display()))?;
             println!(
                 "{}: {} rollouts, final return {:.6} -> {}",
                 summary.name,
