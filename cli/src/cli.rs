@@ -154,7 +154,8 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
-    /// Validate configs (parse and build every component) without running anything.
+    /// Validate configs: parse them and check every value of every component, without running,
+    /// connecting to or moving anything.
     Check {
         #[arg(required = true)]
         configs: Vec<PathBuf>,
