@@ -312,7 +312,7 @@ fn a_sweep_merged_from_3_shards_equals_the_unsharded_sweep() {
         tmp("merge-missing").to_str().unwrap(),
     ]);
     assert!(
-        !o.status.success() && stderr(&o).contains("seed"),
+        !o.status.success() && stderr(&o).contains("shard 3/3 missing"),
         "{}",
         stderr(&o)
     );

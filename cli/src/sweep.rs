@@ -187,6 +187,53 @@ pub struct Manifest {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     /// Each grid row's config and values, in the order of `names`.
     pub grid_points: Vec<GridPoint>,
+    /// Whether every job of the folder finished: false while it runs, and
+    /// in a folder whose sweep was killed (rerun it with the same arguments
+    /// to finish it; the runs it finished are kept).
+    #[serde(default = "finished")]
+    pub complete: bool,
+}
+
+fn finished() -> bool {
+    true
+}
+
+impl Manifest {
+    /// Whether `other` describes the same jobs (its completion aside).
+    fn same_jobs(&self, other: &Manifest) -> bool {
+        Manifest {
+            complete: true,
+            ..self.clone()
+        } == Manifest {
+            complete: true,
+            ..other.clone()
+        }
+    }
+
+    fn write(&self, out: &Path) -> Result<()> {
+        let path = out.join("sweep.json");
+        write_atomic(
+            &path,
+            serde_json::to_string_pretty(self).map_err(|e| json_error(&path, e))?,
+        )
+    }
+}
+
+/// DIR/runs/NAME/seed-S.json.
+fn stored_run_path(out: &Path, name: &str, seed: u64) -> PathBuf {
+    out.join("runs")
+        .join(name)
+        .join(format!("seed-{seed}.json"))
+}
+
+fn write_stored(path: &Path, stored: &StoredRun) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        create_dir(dir)?;
+    }
+    write_atomic(
+        path,
+        serde_json::to_string(stored).map_err(|e| json_error(path, e))?,
+    )
 }
 
 /// One run's result as stored in DIR/runs/NAME/seed-S.json.
@@ -350,6 +397,19 @@ pub fn run_all(
     shard: Option<Shard>,
     progress: bool,
 ) -> Vec<ConfigResult> {
+    run_jobs(loaded, seeds, shard, progress, None).unwrap_or_default()
+}
+
+/// [`run_all`], writing each job's DIR/runs/NAME/seed-S.json as soon as it
+/// finishes when `out` is given, and keeping (not rerunning) the
+/// successful runs already stored there.
+fn run_jobs(
+    loaded: &[LoadedExperiment],
+    seeds: u64,
+    shard: Option<Shard>,
+    progress: bool,
+    out: Option<&Path>,
+) -> Result<Vec<ConfigResult>> {
     let jobs: Vec<(usize, u64)> = (0..loaded.len())
         .flat_map(|c| (0..seeds).map(move |s| (c, s)))
         .enumerate()
@@ -361,10 +421,30 @@ pub fn run_all(
         .par_iter()
         .map(|&(c, seed)| {
             let l = &loaded[c];
-            let result = l.experiment.build(&l.context).and_then(|mut learner| {
-                learner.reseed(seed)?;
-                learner.run(&mut ())
-            });
+            let path = out.map(|o| stored_run_path(o, &l.name(), seed));
+            let kept = path
+                .as_ref()
+                .and_then(|p| std::fs::read_to_string(p).ok())
+                .and_then(|t| serde_json::from_str::<StoredRun>(&t).ok())
+                .and_then(|s| s.record);
+            let result = match kept {
+                Some(rec) => Ok(rec),
+                None => {
+                    let result = l.experiment.build(&l.context).and_then(|mut learner| {
+                        learner.reseed(seed)?;
+                        learner.run(&mut ())
+                    });
+                    let stored = StoredRun {
+                        seed,
+                        record: result.as_ref().ok().cloned(),
+                        error: result.as_ref().err().map(|e| e.to_string()),
+                    };
+                    match path.map(|p| write_stored(&p, &stored)) {
+                        Some(Err(e)) => Err(e),
+                        _ => result,
+                    }
+                }
+            };
             bar.inc(1);
             (c, seed, result)
         })
@@ -381,10 +461,12 @@ pub fn run_all(
     for (c, seed, r) in outcomes {
         match r {
             Ok(rec) => results[c].runs.push((seed, rec)),
+            // A run that could not be stored is an error of the sweep itself.
+            Err(e @ Error::Io { .. }) => return Err(e),
             Err(e) => results[c].failures.push((seed, e)),
         }
     }
-    results
+    Ok(results)
 }
 
 /// `psearch sweep`: runs and writes everything; returns the results (the
@@ -424,16 +506,35 @@ pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResul
         ));
     }
     let (loaded, grid_points) = load_grid(configs, &opts.overrides, &opts.grid)?;
-    prepare_out(&opts.out, opts.force, "sweep")?;
-    let results = run_all(&loaded, opts.seeds, opts.shard, opts.progress);
-    let manifest = Manifest {
+    let mut manifest = Manifest {
         names: loaded.iter().map(LoadedExperiment::name).collect(),
         seeds: opts.seeds,
         shard: opts.shard,
         grid_keys: opts.grid.iter().map(|a| a.key.clone()).collect(),
         grid_points,
+        complete: false,
     };
-    write_runs(&opts.out, &manifest, &results)?;
+    // The same sweep again (a killed shard rerun with the same arguments)
+    // goes on from the runs it finished; anything else is not replaced
+    // without --force.
+    let same_sweep = !opts.force
+        && std::fs::read_to_string(opts.out.join("sweep.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Manifest>(&t).ok())
+            .is_some_and(|old| old.same_jobs(&manifest));
+    if !same_sweep {
+        prepare_out(&opts.out, opts.force, "sweep")?;
+    }
+    manifest.write(&opts.out)?;
+    let results = run_jobs(
+        &loaded,
+        opts.seeds,
+        opts.shard,
+        opts.progress,
+        Some(&opts.out),
+    )?;
+    manifest.complete = true;
+    manifest.write(&opts.out)?;
     // A shard holds part of the sweep: `psearch merge` writes the tables.
     if opts.shard.is_none() {
         write_results(&opts.out, &results, &manifest)?;
@@ -447,14 +548,8 @@ fn json_error(path: &Path, e: serde_json::Error) -> Error {
 
 /// DIR/sweep.json and one DIR/runs/NAME/seed-S.json per run.
 fn write_runs(out: &Path, manifest: &Manifest, results: &[ConfigResult]) -> Result<()> {
-    let path = out.join("sweep.json");
-    write_atomic(
-        &path,
-        serde_json::to_string_pretty(manifest).map_err(|e| json_error(&path, e))?,
-    )?;
+    manifest.write(out)?;
     for r in results {
-        let dir = out.join("runs").join(&r.name);
-        create_dir(&dir)?;
         let stored = r
             .runs
             .iter()
@@ -468,12 +563,8 @@ fn write_runs(out: &Path, manifest: &Manifest, results: &[ConfigResult]) -> Resu
                 record: None,
                 error: Some(e.to_string()),
             }));
-        for s in stored {
-            let path = dir.join(format!("seed-{}.json", s.seed));
-            write_atomic(
-                &path,
-                serde_json::to_string(&s).map_err(|e| json_error(&path, e))?,
-            )?;
+        for st in stored {
+            write_stored(&stored_run_path(out, &r.name, st.seed), &st)?;
         }
     }
     Ok(())
@@ -511,6 +602,15 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Vec<ConfigResu
                 dirs[0].display()
             )));
         }
+        if !m.complete {
+            let what = m.shard.map_or("the sweep".to_string(), |sh| {
+                format!("shard {}/{}", sh.index, sh.count)
+            });
+            return Err(Error::Protocol(format!(
+                "{}: {what} did not finish; rerun it with the same arguments (the runs it finished are kept), then merge",
+                d.display()
+            )));
+        }
         if let Some(sh) = m.shard
             && !shards_seen.insert(sh.index)
         {
@@ -525,6 +625,18 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Vec<ConfigResu
     }
     let manifest =
         manifest.ok_or_else(|| Error::Config("merge needs at least one sweep folder".into()))?;
+    if let Some(count) = manifest.shard.map(|s| s.count) {
+        let missing: Vec<String> = (1..=count)
+            .filter(|i| !shards_seen.contains(i))
+            .map(|i| format!("{i}/{count}"))
+            .collect();
+        if !missing.is_empty() {
+            return Err(Error::Protocol(format!(
+                "shard {} missing: none of the folders given holds it (the folder `psearch sweep --shard I/{count} --out DIR` wrote)",
+                missing.join(", ")
+            )));
+        }
+    }
     let mut results: Vec<ConfigResult> = manifest
         .names
         .iter()
