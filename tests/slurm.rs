@@ -189,7 +189,7 @@ fn the_shipped_array_script_runs_merges_and_reruns_a_killed_shard() {
 }
 
 #[test]
-fn submitting_the_script_with_sbatch_itself_says_how_to_submit_it() {
+fn a_job_that_is_not_an_array_task_or_runs_elsewhere_says_how_to_submit_it() {
     let o = Command::new("bash")
         .arg(workspace().join("experiments/slurm/fig3-array.sh"))
         .env("SLURM_JOB_ID", "7")
@@ -197,5 +197,15 @@ fn submitting_the_script_with_sbatch_itself_says_how_to_submit_it() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("run it with bash"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not an array task"), "{}", stderr(&o));
+    // An array task outside the repository says where it should run.
+    let o = Command::new("bash")
+        .arg(workspace().join("experiments/slurm/fig3-array.sh"))
+        .current_dir(std::env::temp_dir())
+        .env("SLURM_JOB_ID", "7")
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--chdir"), "{}", stderr(&o));
 }
