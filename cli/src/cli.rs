@@ -113,6 +113,19 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Evaluate parameter vectors from an outside optimizer: one JSON array per line on stdin,
+    /// one JSON line per vector on stdout (return, log_return, success, measurement), in order.
+    Eval {
+        config: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Write the initial theta and Sigma_0 as one JSON line and exit.
+        #[arg(long)]
+        initial: bool,
+        /// Execute on a task that is not a simulation (a real robot), line by line.
+        #[arg(long)]
+        allow_robot: bool,
+    },
     /// Combine sweep folders (the shards of one sweep) into one sweep's tables and plot.
     Merge {
         #[arg(required = true)]
@@ -428,6 +441,27 @@ fn execute(cli: Cli) -> Result<()> {
                 s.final_return.unwrap_or(f64::NAN),
                 out.display()
             );
+        }
+        Command::Eval {
+            config,
+            overrides,
+            initial,
+            allow_robot,
+        } => {
+            let loaded = Experiment::load(&config, &overrides)?;
+            if initial {
+                println!("{}", crate::eval::initial(&loaded)?);
+                return Ok(());
+            }
+            let failed = crate::eval::eval(
+                &loaded,
+                std::io::BufReader::new(std::io::stdin()),
+                std::io::stdout().lock(),
+                &crate::eval::EvalOptions { allow_robot },
+            )?;
+            if failed > 0 {
+                bail!("{failed} line(s) could not be evaluated (each is answered with its error)");
+            }
         }
         Command::Merge { dirs, out, force } => {
             let results = crate::sweep::merge(&dirs, &out, force)?;

@@ -35,6 +35,8 @@ pub use psearch_updaters as updaters;
 #[cfg(feature = "cli")]
 pub mod cli;
 #[cfg(feature = "cli")]
+pub mod eval;
+#[cfg(feature = "cli")]
 pub mod external;
 #[cfg(feature = "cli")]
 pub mod plot;

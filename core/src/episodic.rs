@@ -87,6 +87,17 @@ pub fn check_sizes(settings: &LoopSettings, policy: &dyn PolicyRepresentation) -
     )
 }
 
+/// One parameter vector executed and scored outside the loop ([`Learner::evaluate`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// ln of the return Q_0, as the loop ranks rollouts (`-inf` for a zero return).
+    pub log_return: f64,
+    /// Whether the task counted it a success (tasks with a notion of it).
+    pub success: Option<bool>,
+    /// The task's raw measurement.
+    pub measurement: serde_json::Value,
+}
+
 /// Why a run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -618,6 +629,81 @@ impl Learner {
                 .collect(),
             initial_kinematics: self.kinematics(&self.policy.initial_theta()),
             final_kinematics: self.kinematics(&self.state.theta),
+        }
+    }
+
+    /// Executes each `(index, theta)` once, as a rollout of this run would
+    /// be executed and scored, recording nothing (`psearch eval`, outside
+    /// optimizers): in parallel on clones of a simulated task, one after
+    /// the other on a robot. Results in input order; a bad theta (wrong
+    /// length, not finite) is an error of its own entry only.
+    pub fn evaluate(&mut self, thetas: &[(usize, DVector<f64>)]) -> Vec<Result<Evaluation>> {
+        let n = self.state.theta.len();
+        let check = |index: usize, theta: &DVector<f64>| -> Result<()> {
+            if theta.len() != n {
+                return Err(Error::Dimension {
+                    what: format!("parameter vector {index}"),
+                    expected: n,
+                    got: theta.len(),
+                });
+            }
+            match theta.iter().position(|v| !v.is_finite()) {
+                Some(i) => Err(Error::param(
+                    format!("theta[{i}]"),
+                    format!("must be finite, got {} (vector {index})", theta[i]),
+                )),
+                None => Ok(()),
+            }
+        };
+        let policy = self.policy.as_ref();
+        let cov = self.explorer.covariance();
+        let score = |index: usize, outcome: Outcome, theta: &DVector<f64>| -> Result<Evaluation> {
+            let r = Rollout::new(
+                index,
+                theta.clone(),
+                true,
+                outcome,
+                policy.steps(),
+                cov.clone(),
+            )?;
+            Ok(Evaluation {
+                log_return: r.log_return(),
+                success: r.success,
+                measurement: r.measurement,
+            })
+        };
+        match self.task.try_clone() {
+            Some(task) => {
+                use rayon::prelude::*;
+                let template = std::sync::Mutex::new(task);
+                thetas
+                    .par_iter()
+                    .map_init(
+                        || {
+                            let t = template.lock().map(|t| t.try_clone()).ok().flatten();
+                            (t, policy.new_trajectory())
+                        },
+                        |(task, traj), (index, theta)| {
+                            check(*index, theta)?;
+                            let task = task.as_mut().ok_or_else(|| {
+                                Error::Task("the task could not be cloned".into())
+                            })?;
+                            policy.rollout_into(theta, traj)?;
+                            let outcome = task.execute(traj, *index)?;
+                            score(*index, outcome, theta)
+                        },
+                    )
+                    .collect()
+            }
+            None => thetas
+                .iter()
+                .map(|(index, theta)| {
+                    check(*index, theta)?;
+                    policy.rollout_into(theta, &mut self.trajectory)?;
+                    let outcome = self.task.execute(&self.trajectory, *index)?;
+                    score(*index, outcome, theta)
+                })
+                .collect(),
         }
     }
 

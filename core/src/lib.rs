@@ -26,7 +26,7 @@ pub use config::{
     TaskConfig, UpdaterConfig,
 };
 pub use covariance::Covariance;
-pub use episodic::{Learner, LoopSettings, LoopState, Proposal, RunRecord, StopReason};
+pub use episodic::{Evaluation, Learner, LoopSettings, LoopState, Proposal, RunRecord, StopReason};
 pub use error::{BoxError, Error, Result, check};
 pub use journal::{Journal, SyncPolicy};
 pub use observer::{Observer, on_rollout};
