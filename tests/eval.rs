@@ -148,9 +148,9 @@ fn eval_refuses_a_robot_task_and_gives_the_initial_theta_and_sigma() {
     let sigma = v["sigma0"].as_array().unwrap();
     assert_eq!(sigma.len(), 10);
     // Sigma_0 is symmetric.
-    for i in 0..10 {
-        for j in 0..10 {
-            assert_eq!(sigma[i][j], sigma[j][i]);
+    for (i, row) in sigma.iter().enumerate() {
+        for (j, v) in row.as_array().unwrap().iter().enumerate() {
+            assert_eq!(*v, sigma[j][i]);
         }
     }
 }
