@@ -24,12 +24,8 @@ fn eval(config: &Path, set: &[&str], input: &str) -> (bool, Vec<serde_json::Valu
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
+    // A refused config exits without reading stdin: a broken pipe is fine.
+    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
     let o = child.wait_with_output().unwrap();
     let lines = String::from_utf8_lossy(&o.stdout)
         .lines()
