@@ -291,9 +291,31 @@ impl LoadedExperiment {
         })
     }
 
-    /// The resolved config as TOML text.
+    /// The resolved config as TOML text, keys sorted (as a run's config.toml
+    /// has always been written, whatever the order in the file).
     pub fn resolved_toml(&self) -> Result<String> {
-        Ok(toml::to_string_pretty(&self.table)?)
+        fn sorted(t: &toml::Table) -> toml::Table {
+            let mut keys: Vec<&String> = t.keys().collect();
+            keys.sort();
+            keys.into_iter()
+                .map(|k| {
+                    let v = match &t[k] {
+                        toml::Value::Table(inner) => toml::Value::Table(sorted(inner)),
+                        toml::Value::Array(a) => toml::Value::Array(
+                            a.iter()
+                                .map(|v| match v {
+                                    toml::Value::Table(inner) => toml::Value::Table(sorted(inner)),
+                                    other => other.clone(),
+                                })
+                                .collect(),
+                        ),
+                        other => other.clone(),
+                    };
+                    (k.clone(), v)
+                })
+                .collect()
+        }
+        Ok(toml::to_string_pretty(&sorted(&self.table))?)
     }
 }
 
