@@ -149,8 +149,9 @@ fn cov(p: &Partial) -> Covariance {
 }
 
 fn step(p: &Partial) -> DVector<f64> {
-    let mut power = Power::new(WeightForm::Full);
-    power.prior_weight = p.kappa;
+    let mut power = Power::new(WeightForm::Full)
+        .with_prior_weight(p.kappa)
+        .unwrap();
     let c = cov(p);
     let rollouts: Vec<Rollout> = p
         .eps

@@ -61,10 +61,9 @@ fn default_prior_weight() -> f64 {
 #[typetag::serde(name = "power")]
 impl UpdaterConfig for PowerConfig {
     fn build(&self, _ctx: &BuildContext<'_>) -> Result<Box<dyn Updater>> {
-        psearch_core::error::check::non_negative("prior_weight", self.prior_weight)?;
-        let mut p = Power::new(self.weights);
-        p.prior_weight = self.prior_weight;
-        Ok(Box::new(p))
+        Ok(Box::new(
+            Power::new(self.weights).with_prior_weight(self.prior_weight)?,
+        ))
     }
 }
 
@@ -73,11 +72,10 @@ impl UpdaterConfig for PowerConfig {
 #[derive(Debug, Clone)]
 pub struct Power {
     /// Which form of W_t the statistics and the update use.
-    pub form: WeightForm,
-    /// kappa, the weight of the prior N(theta, Sigma / kappa) on the new
-    /// mean (full W_t only); 0, a negative value or NaN means no prior,
-    /// Eq. (4) as written.
-    pub prior_weight: f64,
+    form: WeightForm,
+    /// kappa >= 0, the weight of the prior N(theta, Sigma / kappa) on the
+    /// new mean (full W_t only); 0 is Eq. (4) as written.
+    prior_weight: f64,
     /// Scratch for the weighted basis (steps x kernels), reused across rollouts.
     scratch: DMatrix<f64>,
     /// (Phi Psi_d)^2 elementwise, per dimension, for the basis and
@@ -104,6 +102,25 @@ impl Power {
             scratch: DMatrix::zeros(0, 0),
             projections: None,
         }
+    }
+
+    /// The same updater with prior weight kappa (checked: finite, >= 0).
+    pub fn with_prior_weight(self, kappa: f64) -> Result<Self> {
+        psearch_core::check::non_negative("prior_weight", kappa)?;
+        Ok(Power {
+            prior_weight: kappa,
+            ..self
+        })
+    }
+
+    /// Which form of W_t it uses.
+    pub fn form(&self) -> WeightForm {
+        self.form
+    }
+
+    /// Its prior weight kappa.
+    pub fn prior_weight(&self) -> f64 {
+        self.prior_weight
     }
 
     /// Fills the cache of squared projections if it is stale.
