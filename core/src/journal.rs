@@ -355,7 +355,11 @@ pub fn replay(
 ) -> Result<()> {
     let mismatch =
         |what: String| Error::Journal(format!("the journal does not match this run: {what}"));
+    // The index of the rollout the previous record holds (an update follows
+    // its rollout's record directly, once).
+    let mut after_rollout: Option<usize> = None;
     for record in records {
+        let follows = after_rollout.take();
         // New rewards may end a run sooner (success); the rest is moot.
         if rescore.is_some() && learner.is_done() {
             break;
@@ -384,6 +388,7 @@ pub fn replay(
                         measurement: measurement.clone(),
                     },
                 };
+                after_rollout = Some(*index);
                 match rescore {
                     // The executed parameters stand; only their scores change.
                     Some(_) => learner.record_executed(proposal, outcome, &mut ())?,
@@ -393,6 +398,11 @@ pub fn replay(
                 }
             }
             Record::Update { after, theta } => {
+                if follows != Some(*after) {
+                    return Err(mismatch(format!(
+                        "an update after rollout {after} that does not follow that rollout's record (a line repeated or moved?)"
+                    )));
+                }
                 // With new rewards the means legitimately differ.
                 if rescore.is_none() && learner.theta().as_slice() != theta.as_slice() {
                     return Err(mismatch(format!(
