@@ -121,13 +121,25 @@ impl Error {
     }
 
     /// Prefix an invalid-parameter key with the table it sits in
-    /// (`variance` inside `[explorer]` becomes `explorer.variance`).
+    /// (`variance` inside `[explorer]` becomes `explorer.variance`); a size
+    /// mismatch or a numerical failure names the table (`[task]`), so that
+    /// an error from a component's build always says which one.
     pub fn within(self, table: &str) -> Self {
         match self {
             Error::InvalidParameter { key, reason } => Error::InvalidParameter {
                 key: format!("{table}.{key}"),
                 reason,
             },
+            Error::Dimension {
+                what,
+                expected,
+                got,
+            } => Error::Dimension {
+                what: format!("[{table}] {what}"),
+                expected,
+                got,
+            },
+            Error::Numerical(what) => Error::Numerical(format!("[{table}] {what}")),
             other => other,
         }
     }
