@@ -424,7 +424,7 @@ fn check_component(name: &str, value: toml::Value) -> Result<()> {
         let msg = e.into_inner().to_string();
         let msg = msg.split_whitespace().collect::<Vec<_>>().join(" ");
         // The dotted key where serde can tell it (inside a component's table).
-        let at_type = path.is_empty() || path == "?" || path == "type";
+        let at_type = path.is_empty() || path == "?" || path == "." || path == "type";
         let mut msg = if at_type {
             format!("[{name}]: {msg}")
         } else {
