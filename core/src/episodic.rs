@@ -76,9 +76,13 @@ impl LoopSettings {
 /// [`crate::limits`], before anything is allocated.
 pub fn check_sizes(settings: &LoopSettings, policy: &dyn PolicyRepresentation) -> Result<()> {
     use crate::limits::{MAX_DIMS, MAX_KERNELS, MAX_STEPS, count, run_memory};
-    count("policy dimensions", policy.dims(), MAX_DIMS)?;
-    count("policy kernels", policy.kernels(), MAX_KERNELS)?;
-    count("policy samples", policy.steps(), MAX_STEPS)?;
+    count("[policy] dimensions", policy.dims(), MAX_DIMS)?;
+    count("policy.kernels", policy.kernels(), MAX_KERNELS)?;
+    count(
+        "[policy] samples (duration / dt + 1)",
+        policy.steps(),
+        MAX_STEPS,
+    )?;
     run_memory(
         settings.rollouts,
         policy.steps(),
