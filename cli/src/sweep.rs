@@ -51,6 +51,15 @@ pub fn holds_sweep(dir: &Path) -> bool {
         || crate::run::holds_results(dir)
 }
 
+/// Whether `name`, joined to a sweep's folder, names a folder inside it:
+/// not empty, relative, and without `.` or `..` components.
+fn stays_inside(name: &str) -> bool {
+    !name.is_empty()
+        && Path::new(name)
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)))
+}
+
 /// Refuses to write a sweep into a folder that holds results, unless
 /// `force`; with `force`, removes the old sweep's files first so no stale
 /// seed is left beside the new tables.
@@ -67,7 +76,9 @@ fn prepare_out(out: &Path, force: bool, command: &str) -> Result<()> {
     if let Ok(text) = std::fs::read_to_string(out.join("sweep.json"))
         && let Ok(old) = serde_json::from_str::<Manifest>(&text)
     {
-        for name in &old.names {
+        // Only folders inside `out`: a manifest edited by hand must not
+        // make --force remove anything else.
+        for name in old.names.iter().filter(|n| stays_inside(n)) {
             remove(&out.join(name))?;
         }
     }
@@ -327,6 +338,13 @@ pub fn load_grid(
                 };
                 Error::Config(format!("{}{at}: {e}", path.display()))
             })?;
+            if !stays_inside(&l.name()) {
+                return Err(Error::Config(format!(
+                    "{}: name `{}`: a sweep writes each config's runs to a folder of this name inside --out, so it must be a relative path without `..` (set another `name`)",
+                    path.display(),
+                    l.name()
+                )));
+            }
             if !names.insert(l.name()) {
                 return Err(Error::Config(format!(
                     "two configs are named `{}` (set `name` in one of them)",
@@ -499,6 +517,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Vec<ConfigResu
         let path = d.join("sweep.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let m: Manifest = serde_json::from_str(&text).map_err(|e| json_error(&path, e))?;
+        if let Some(n) = m.names.iter().find(|n| !stays_inside(n)) {
+            return Err(Error::Config(format!(
+                "{}: names a config `{n}`, which is not a folder inside the sweep",
+                path.display()
+            )));
+        }
         if let Some(first) = &manifest
             && (first.names != m.names
                 || first.seeds != m.seeds
