@@ -113,9 +113,9 @@ enum Command {
         /// Override a value in every config (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
-        /// Worker threads (default: all cores). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
+        /// Worker threads, 1 to 1024 (default: all cores). Results do not depend on it.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_THREADS))]
+        threads: Option<u64>,
         /// Run only shard I of N (1-based) of the (config, seed) jobs, e.g. for a Slurm job
         /// array; combine the shards' folders with `psearch merge`.
         #[arg(long, value_name = "I/N")]
@@ -177,6 +177,10 @@ enum Command {
         overrides: Vec<String>,
     },
 }
+
+/// The most worker threads `sweep --threads` starts (more only wait on
+/// each other; 100000 took minutes just to spawn).
+const MAX_THREADS: u64 = 1024;
 
 /// `--journal-sync`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -371,7 +375,7 @@ fn execute(cli: Cli) -> Result<()> {
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
+                    .num_threads(n as usize)
                     .build_global()
                     .context("--threads")?;
             }
