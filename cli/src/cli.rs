@@ -418,8 +418,17 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Tell { dir, result } => {
             let text = std::fs::read_to_string(&result)
                 .with_context(|| format!("{}", result.display()))?;
+            // Through serde_path_to_error, so an error names the key (`index: ...`).
             let parsed: crate::external::TellResult =
-                serde_json::from_str(&text).with_context(|| format!("{}", result.display()))?;
+                serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str(&text))
+                    .map_err(|e| {
+                        let path = e.path().to_string();
+                        let inner = e.into_inner();
+                        match path.as_str() {
+                            "" | "." | "?" => anyhow::anyhow!("{}: {inner}", result.display()),
+                            _ => anyhow::anyhow!("{}: {path}: {inner}", result.display()),
+                        }
+                    })?;
             report_asked(crate::external::tell(&dir, &parsed)?, &dir);
         }
         Command::Rescore { dir, task, out } => {
