@@ -490,13 +490,25 @@ fn execute(cli: Cli) -> Result<()> {
                         .clone(),
                 ),
             };
+            // A render that is refused (wrong task, a theta of another
+            // policy) leaves no folder it made behind.
+            let made = !out.exists();
             std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
             let (svg, png, csv) = (
                 out.join("rollout.svg"),
                 out.join("rollout.png"),
                 out.join("rollout.csv"),
             );
-            let m = crate::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)?;
+            let m = crate::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)
+                .with_context(|| match &from {
+                    Some(run) => format!("render {} from {}", config.display(), run.display()),
+                    None => format!("render {}", config.display()),
+                });
+            if m.is_err() && made {
+                // Only removes the folder while it is still empty.
+                let _ = std::fs::remove_dir(&out);
+            }
+            let m = m?;
             println!(
                 "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {} (.svg, .png, .csv)",
                 m.d_mm,
