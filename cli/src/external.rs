@@ -253,9 +253,17 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<RunSummary> {
     let mut rescored = psearch_core::Experiment::parse(&text, &[], context)
         .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
     rescored.experiment.name = Some(format!("{name}-rescored"));
-    let mut learner = rescored.experiment.build(&rescored.context)?;
+    // The new task is what can fail to fit the run's policy: name its file.
+    let in_task_file = |e: Error| Error::Config(format!("{}: {e}", task_file.display()));
+    let mut learner = rescored
+        .experiment
+        .build(&rescored.context)
+        .map_err(in_task_file)?;
     // The rescoring task scores; a second learner keeps the borrow simple.
-    let scorer_learner = rescored.experiment.build(&rescored.context)?;
+    let scorer_learner = rescored
+        .experiment
+        .build(&rescored.context)
+        .map_err(in_task_file)?;
     let mut score = |m: &serde_json::Value, index: usize| {
         scorer_learner.score(m).map_err(|e| Error::Reward {
             rollout: index,
