@@ -295,7 +295,7 @@ fn run(args: &[String], cwd: &Path, port: u16, timeout: Duration) -> Ran {
         std::process::id(),
         port
     ));
-    let out_file = std::fs::File::create(&err_path.with_extension("out")).unwrap();
+    let out_file = std::fs::File::create(err_path.with_extension("out")).unwrap();
     let err_file = std::fs::File::create(&err_path).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_psearch"))
         .args(&args)
