@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
 use psearch::{BuildOptions, Experiment};
-use psearch_test_support::{proptest_config, temp_dir};
+use psearch_test_support::proptest_config;
 use toml::{Table, Value};
 
 /// What a key holds, for generating values of its type.
@@ -467,7 +467,9 @@ fn names(t: &Table, base: &Path) -> BTreeSet<String> {
 }
 
 fn fixtures() -> PathBuf {
-    let dir = temp_dir("config-fuzz", "fixtures");
+    // In the target's scratch folder, always the same files: nothing is
+    // left in the system's temp dir, and concurrent runs write the same bytes.
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("config-fuzz-fixtures");
     std::fs::create_dir_all(&dir).unwrap();
     let mut demo = String::from("t,x,z\n");
     for i in 0..=100 {
