@@ -98,9 +98,9 @@ enum Command {
         /// Override a value in every config (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
-        /// Worker threads (default: all cores). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
+        /// Worker threads, 1 to 1024 (default: all cores). Results do not depend on it.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_THREADS))]
+        threads: Option<u64>,
         /// Run only shard I of N (1-based) of the (config, seed) jobs, e.g. for a Slurm job
         /// array; combine the shards' folders with `psearch merge`.
         #[arg(long, value_name = "I/N")]
@@ -207,6 +207,10 @@ impl Execution {
         self.journal_sync.map(SyncPolicy::from)
     }
 }
+
+/// The most worker threads `sweep --threads` starts (more only wait on
+/// each other; 100000 took minutes just to spawn).
+const MAX_THREADS: u64 = 1024;
 
 /// `--journal-sync`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -385,7 +389,7 @@ fn execute(cli: Cli) -> Result<()> {
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
+                    .num_threads(n as usize)
                     .build_global()
                     .context("--threads")?;
             }
@@ -428,8 +432,17 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Tell { dir, result } => {
             let text = std::fs::read_to_string(&result)
                 .with_context(|| format!("{}", result.display()))?;
+            // Through serde_path_to_error, so an error names the key (`index: ...`).
             let parsed: crate::external::TellResult =
-                serde_json::from_str(&text).with_context(|| format!("{}", result.display()))?;
+                serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str(&text))
+                    .map_err(|e| {
+                        let path = e.path().to_string();
+                        let inner = e.into_inner();
+                        match path.as_str() {
+                            "" | "." | "?" => anyhow::anyhow!("{}: {inner}", result.display()),
+                            _ => anyhow::anyhow!("{}: {path}: {inner}", result.display()),
+                        }
+                    })?;
             report_asked(crate::external::tell(&dir, &parsed)?, &dir);
         }
         Command::Rescore { dir, task, out } => {
@@ -512,13 +525,25 @@ fn execute(cli: Cli) -> Result<()> {
                         .clone(),
                 ),
             };
+            // A render that is refused (wrong task, a theta of another
+            // policy) leaves no folder it made behind.
+            let made = !out.exists();
             std::fs::create_dir_all(&out).with_context(|| format!("{}", out.display()))?;
             let (svg, png, csv) = (
                 out.join("rollout.svg"),
                 out.join("rollout.png"),
                 out.join("rollout.csv"),
             );
-            let m = crate::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)?;
+            let m = crate::render::render_experiment(&loaded, theta.as_ref(), &[&svg, &png], &csv)
+                .with_context(|| match &from {
+                    Some(run) => format!("render {} from {}", config.display(), run.display()),
+                    None => format!("render {}", config.display()),
+                });
+            if m.is_err() && made {
+                // Only removes the folder while it is still empty.
+                let _ = std::fs::remove_dir(&out);
+            }
+            let m = m?;
             println!(
                 "d = {:.1} mm at t_c = {:.3} s, caught: {} -> {} (.svg, .png, .csv)",
                 m.d_mm,
