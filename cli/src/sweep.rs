@@ -532,15 +532,15 @@ pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResul
         grid_points,
         complete: false,
     };
-    // The same sweep again (a killed shard rerun with the same arguments)
-    // goes on from the runs it finished; anything else is not replaced
-    // without --force.
-    let same_sweep = !opts.force
+    // The same sweep again, unfinished (a killed shard rerun with the same
+    // arguments), goes on from the runs it finished; a finished one, or
+    // anything else, is not replaced without --force.
+    let unfinished_same_sweep = !opts.force
         && std::fs::read_to_string(opts.out.join("sweep.json"))
             .ok()
             .and_then(|t| serde_json::from_str::<Manifest>(&t).ok())
-            .is_some_and(|old| old.same_jobs(&manifest));
-    if !same_sweep {
+            .is_some_and(|old| !old.complete && old.same_jobs(&manifest));
+    if !unfinished_same_sweep {
         prepare_out(&opts.out, opts.force, "sweep")?;
     }
     manifest.write(&opts.out)?;
