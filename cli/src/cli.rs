@@ -452,7 +452,8 @@ fn execute(cli: Cli) -> Result<()> {
             } else {
                 options.camera_listen = Some(camera);
             }
-            eprintln!("psearch: virtual iiwa listening on {listen}");
+            // `serve` says where it listens once it is bound: a refused
+            // address or a busy port is then the only thing printed.
             crate::adapters::iiwa::sim::serve(listen, options).context("iiwa-sim")?;
         }
         Command::Render {

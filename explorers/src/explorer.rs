@@ -326,23 +326,36 @@ fn one() -> f64 {
     1.0
 }
 
-/// The diagonal Sigma_0 of both diagonal explorers: `variance` for every
-/// parameter, or `variances` one per parameter.
+/// The diagonal Sigma_0 of both diagonal explorers: exactly one of
+/// `variance` for every parameter or `variances` one per parameter, each
+/// checked (errors name `variance`, `variances` or `variances[i]`).
 fn diagonal_start(
-    variance: f64,
+    variance: Option<f64>,
     per_parameter: &Option<Vec<f64>>,
     policy: &dyn PolicyRepresentation,
 ) -> Result<Covariance> {
     let n = policy.n_params();
-    let v = match per_parameter {
-        Some(v) => {
+    let v = match (variance, per_parameter) {
+        (None, Some(v)) => {
             check::length("variances", v.len(), n)?;
-            for x in v {
-                check::positive("variances", *x)?;
+            for (i, x) in v.iter().enumerate() {
+                check::positive(&format!("variances[{i}]"), *x)?;
             }
             DVector::from_column_slice(v)
         }
-        None => DVector::from_element(n, check::positive("variance", variance)?),
+        (Some(x), None) => DVector::from_element(n, check::positive("variance", x)?),
+        (Some(_), Some(_)) => {
+            return Err(Error::param(
+                "variance",
+                "give either `variance` (the same for every parameter) or `variances` (one per parameter), not both",
+            ));
+        }
+        (None, None) => {
+            return Err(Error::param(
+                "variance",
+                "missing: give `variance` (the same for every parameter) or `variances` (one per parameter)",
+            ));
+        }
     };
     Covariance::diagonal(policy.dims(), policy.kernels(), v)
 }
@@ -351,9 +364,10 @@ fn diagonal_start(
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DiagonalConstantConfig {
-    /// The variance of every parameter (> 0), unless `variances` is given.
-    pub variance: f64,
-    /// Per-parameter variances (dimension-major), overriding `variance`.
+    /// The variance of every parameter (> 0); give this or `variances`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variance: Option<f64>,
+    /// Per-parameter variances (each > 0, dimension-major); give this or `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variances: Option<Vec<f64>>,
 }
@@ -371,9 +385,10 @@ impl ExplorerConfig for DiagonalConstantConfig {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DiagonalAdaptiveConfig {
-    /// The initial variance of every parameter (> 0), unless `variances` is given.
-    pub variance: f64,
-    /// Per-parameter initial variances (dimension-major), overriding `variance`.
+    /// The initial variance of every parameter (> 0); give this or `variances`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variance: Option<f64>,
+    /// Per-parameter initial variances (each > 0, dimension-major); give this or `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variances: Option<Vec<f64>>,
     /// Each variance stays within [low, high] x its initial value.

@@ -66,7 +66,7 @@ fn eigen_explorer_new_checks_the_rule_like_the_configs() {
 fn diagonal_constant_never_changes() {
     let policy = ijspeert(2, 4);
     let mut explorer = DiagonalConstantConfig {
-        variance: 7.0,
+        variance: Some(7.0),
         variances: None,
     }
     .build(&BuildContext::standalone().with_policy(&policy))

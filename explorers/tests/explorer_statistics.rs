@@ -70,7 +70,7 @@ fn correlated_noise_has_far_less_squared_acceleration() {
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
     let diag = DiagonalConstantConfig {
-        variance,
+        variance: Some(variance),
         variances: None,
     }
     .build(&BuildContext::standalone().with_policy(&policy))
@@ -170,7 +170,7 @@ fn correlated_noise_makes_smoother_primitive_trajectories() {
     .unwrap();
     let variance = beta * r_inv.trace() / k as f64;
     let diag = DiagonalConstantConfig {
-        variance,
+        variance: Some(variance),
         variances: None,
     }
     .build(&BuildContext::standalone().with_policy(&policy))
@@ -401,7 +401,7 @@ fn sampled_eps_have_the_configured_covariance() {
     cases.push((
         "diagonal-constant, 2 x 6, per-parameter".into(),
         DiagonalConstantConfig {
-            variance: 1.0,
+            variance: None,
             variances: Some(per_param.clone()),
         }
         .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT).with_policy(&p2))
@@ -433,7 +433,7 @@ fn sampled_eps_have_the_configured_covariance() {
     .unwrap();
     cases.push(("eigen-lambda adapted, 2 x 6".into(), adapted(eig, 3)));
     let da = DiagonalAdaptiveConfig {
-        variance: 1.0,
+        variance: None,
         variances: Some(per_param),
         clamp: [0.1, 10.0],
     }

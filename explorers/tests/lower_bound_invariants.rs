@@ -194,7 +194,7 @@ proptest! {
             EigenLambdaConfig { beta_0: variance, clamp, noise: Default::default(), step_size: None }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         } else {
             let variances = per_parameter.map(|v| v[..dims * k].to_vec());
-            DiagonalAdaptiveConfig { variance, variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
+            DiagonalAdaptiveConfig { variance: variances.is_none().then_some(variance), variances, clamp }.build(&BuildContext::standalone().with_policy(&policy)).unwrap()
         };
         let initial = explorer.covariance().clone();
         check_eigen_form(&initial)?;

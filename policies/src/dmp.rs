@@ -19,6 +19,7 @@ use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
+use psearch_core::limits;
 use psearch_core::{
     BuildContext, BuildOptions, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory,
 };
@@ -126,14 +127,14 @@ pub struct Dmp {
 
 fn vector_key(key: &str, v: &[f64], dims: usize) -> Result<()> {
     check::length(key, v.len(), dims)?;
-    v.iter().try_for_each(|x| check::finite(key, *x).map(drop))
+    check::all_finite(key, v).map(drop)
 }
 
 impl Dmp {
     /// Checks `cfg`, loads its demonstration (relative to `ctx.base_dir`)
     /// if it has one and fits the initial weights to it.
     pub fn new(cfg: &DmpConfig, ctx: &BuildOptions) -> Result<Self> {
-        check::at_least("kernels", cfg.kernels, 1)?;
+        limits::count("kernels", cfg.kernels, limits::MAX_KERNELS)?;
         check::positive("stiffness", cfg.stiffness)?;
         check::positive("tau", cfg.tau)?;
         check::positive("alpha", cfg.alpha)?;
@@ -141,10 +142,24 @@ impl Dmp {
             Some(d) => check::non_negative("damping", d)?,
             None => 2.0 * cfg.stiffness.sqrt(),
         };
+        // The sizes the config alone sets are checked before a
+        // demonstration is read; the rest as soon as they are known.
+        if let Some(duration) = cfg.duration
+            && (cfg.dt.is_some() || cfg.demonstration.is_none())
+        {
+            let duration = check::positive("duration", duration)?;
+            limits::steps(duration, check::positive("dt", cfg.dt.unwrap_or(0.01))?)?;
+        }
+        if let Some(s) = &cfg.start {
+            limits::count("start", s.len(), limits::MAX_DIMS)?;
+        }
         let demo = match &cfg.demonstration {
             Some(p) => Some(Demonstration::load(&ctx.resolve(p))?),
             None => None,
         };
+        if let Some(d) = &demo {
+            kernels::check_design_size(d, cfg.kernels)?;
+        }
         let endpoint = |row: usize| -> Option<Vec<f64>> {
             demo.as_ref()
                 .map(|d| (0..d.dims()).map(|j| d.positions()[(row, j)]).collect())
@@ -160,8 +175,7 @@ impl Dmp {
             .clone()
             .or_else(|| endpoint(last))
             .ok_or_else(|| Error::param("goal", "needed when there is no demonstration"))?;
-        let dims = start.len();
-        check::at_least("start", dims, 1)?;
+        let dims = limits::count("start", start.len(), limits::MAX_DIMS)?;
         vector_key("start", &start, dims)?;
         vector_key("goal", &goal, dims)?;
         if let Some(d) = &demo
@@ -187,13 +201,17 @@ impl Dmp {
             (None, Some(d)) => d.mean_dt(),
             (None, None) => 0.01,
         };
-        let steps = (duration / dt).round() as usize;
+        // DMP samples are at dt, 2 dt, ..., duration: one fewer than
+        // limits::steps counts (it includes t = 0).
+        let steps = limits::steps(duration, dt)? - 1;
         if steps < 2 {
             return Err(Error::param(
                 "dt",
                 format!("{dt} leaves fewer than 2 samples in {duration} s"),
             ));
         }
+        // The basis (steps rows) and the RK4 features (2 steps + 1 rows).
+        kernels::check_basis_size(steps, cfg.kernels, 3)?;
         let (c, h) = kernels::centres_and_widths(cfg.kernels, cfg.alpha / cfg.tau, duration);
         let phase_at = |t: f64| (-cfg.alpha * t / cfg.tau).exp();
         let phase: Vec<f64> = (0..=2 * steps)
@@ -201,7 +219,21 @@ impl Dmp {
             .collect();
         let before_step: Vec<f64> = (0..steps).map(|t| phase[2 * t]).collect();
         let basis = kernels::normalized_basis(&before_step, &c, &h, 0.5);
+        // Kernels whose centres merge (a fast phase decay over a long
+        // movement) get infinite widths.
+        kernels::check_finite_basis(&basis, "alpha", || {
+            format!(
+                "{} with tau {} over {duration} s: the kernel centres merge and their widths are not finite",
+                cfg.alpha, cfg.tau
+            )
+        })?;
         let mut features = kernels::normalized_basis(&phase, &c, &h, 0.5);
+        kernels::check_finite_basis(&features, "alpha", || {
+            format!(
+                "{} with tau {} over {duration} s: the kernel centres merge and their widths are not finite",
+                cfg.alpha, cfg.tau
+            )
+        })?;
         for (i, &s) in phase.iter().enumerate() {
             features.row_mut(i).scale_mut(s);
         }
@@ -247,14 +279,13 @@ impl Dmp {
         for dim in 0..self.start.len() {
             let x: Vec<f64> = demo.positions().column(dim).iter().copied().collect();
             let (x0, xg) = (x[0], x[n - 1]);
-            let xd = Demonstration::derivative(demo.times(), &x);
-            let xdd = Demonstration::derivative(demo.times(), &xd);
+            let (xd, xdd) = demo.derivatives(dim)?;
             // v = tau x', tau v' = tau^2 x''
             let target = DVector::from_fn(n, |t, _| {
                 (self.tau * self.tau * xdd[t] + self.d * self.tau * xd[t]) / self.k - (xg - x[t])
                     + (xg - x0) * phases[t]
             });
-            let w = least_squares(design, &target)?;
+            let w = least_squares(design, &target, demo, dim)?;
             theta
                 .rows_mut(dim * self.kernels, self.kernels)
                 .copy_from(&w);
@@ -456,6 +487,34 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.starts_with("stiffness"), "{e}");
+    }
+
+    #[test]
+    fn sizes_are_refused_before_anything_is_allocated() {
+        for (cfg, key) in [
+            (DmpConfig { dt: Some(1e-300), ..plain(1.0, 10, 0.0, 1.0) }, "dt: "),
+            (DmpConfig { dt: Some(1e-12), ..plain(1.0, 10, 0.0, 1.0) }, "dt: "),
+            (plain(1e9, 10, 0.0, 1.0), "dt: "),
+            (DmpConfig { dt: None, ..plain(1e9, 10, 0.0, 1.0) }, "dt: "),
+            (plain(1.0, 1_000_000, 0.0, 1.0), "kernels: 1000000 is over"),
+            (plain(1.0, 3000, 0.0, 1.0), "kernels: 3000 is over"),
+            (DmpConfig { dt: Some(1e-5), ..plain(1.0, 1000, 0.0, 1.0) }, "kernels: 1000 kernels x 100000 samples"),
+            (DmpConfig { start: Some(vec![0.0; 1001]), goal: Some(vec![1.0; 1001]), ..plain(1.0, 10, 0.0, 1.0) }, "start: 1001 is over"),
+        ] {
+            let t = std::time::Instant::now();
+            let e = Dmp::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+            assert!(t.elapsed().as_millis() < 500, "{e}");
+            assert!(e.starts_with(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn merged_kernel_centres_are_refused_not_run() {
+        let cfg = DmpConfig { alpha: 1000.0, ..plain(1.0, 10, 0.0, 1.0) };
+        let e = Dmp::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+        assert!(e.starts_with("alpha: 1000 with tau 1"), "{e}");
+        // A fast but representable decay still builds.
+        Dmp::new(&DmpConfig { alpha: 20.0, ..plain(1.0, 10, 0.0, 1.0) }, &BuildOptions::default()).unwrap();
     }
 
     proptest! {

@@ -16,12 +16,14 @@ use std::path::PathBuf;
 
 use nalgebra::{DMatrix, DVector};
 use psearch_core::error::check;
+use psearch_core::limits;
 use psearch_core::{
     BuildContext, BuildOptions, Error, PolicyConfig, PolicyRepresentation, Result, Trajectory,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::Demonstration;
+use crate::demonstration::show;
 use crate::kernels;
 
 fn d_kernels() -> usize {
@@ -125,7 +127,7 @@ impl Ijspeert {
     /// Checks `cfg`, loads its demonstration (relative to `ctx.base_dir`)
     /// if it has one and fits the initial weights to it.
     pub fn new(cfg: &IjspeertConfig, ctx: &BuildOptions) -> Result<Self> {
-        check::at_least("kernels", cfg.kernels, 1)?;
+        limits::count("kernels", cfg.kernels, limits::MAX_KERNELS)?;
         check::positive("duration", cfg.duration)?;
         check::positive("dt", cfg.dt)?;
         check::positive("alpha_z", cfg.alpha_z)?;
@@ -136,10 +138,19 @@ impl Ijspeert {
                 format!("{} is longer than duration {}", cfg.dt, cfg.duration),
             ));
         }
+        // Every size is checked before anything is allocated.
+        let steps = limits::steps(cfg.duration, cfg.dt)?;
+        kernels::check_basis_size(steps, cfg.kernels, 2)?;
+        if let Some(s) = &cfg.start {
+            limits::count("start", s.len(), limits::MAX_DIMS)?;
+        }
         let demo = match &cfg.demonstration {
             Some(p) => Some(Demonstration::load(&ctx.resolve(p))?),
             None => None,
         };
+        if let Some(d) = &demo {
+            kernels::check_design_size(d, cfg.kernels)?;
+        }
         // Explicit start/goal generalize a demonstration to new end points.
         let endpoint = |last: bool, fallback: f64| -> Vec<f64> {
             match &demo {
@@ -152,16 +163,13 @@ impl Ijspeert {
         };
         let start = cfg.start.clone().unwrap_or_else(|| endpoint(false, 0.0));
         let goal = cfg.goal.clone().unwrap_or_else(|| endpoint(true, 1.0));
-        let dims = start.len();
-        check::at_least("start", dims, 1)?;
+        let dims = limits::count("start", start.len(), limits::MAX_DIMS)?;
         check::length("goal", goal.len(), dims)?;
-        for (k, v) in start.iter().chain(&goal).enumerate() {
-            check::finite(if k < dims { "start" } else { "goal" }, *v)?;
-        }
+        check::all_finite("start", &start)?;
+        check::all_finite("goal", &goal)?;
         let alpha_z = cfg.alpha_z;
         let alpha_x = alpha_z / 3.0;
         let tau = cfg.nominal_duration / cfg.duration;
-        let steps = (cfg.duration / cfg.dt).round() as usize + 1;
         let (c, h) = kernels::centres_and_widths(cfg.kernels, alpha_x, cfg.nominal_duration);
         // Phase before each step: x_t = (1 - dt tau alpha_x)^t (explicit Euler).
         let phases: Vec<f64> = (0..steps)
@@ -172,6 +180,13 @@ impl Ijspeert {
             })
             .collect();
         let basis = kernels::normalized_basis(&phases, &c, &h, 0.5);
+        // Explicit Euler on the phase is unstable for dt tau alpha_x > 2.
+        kernels::check_finite_basis(&basis, "alpha_z", || {
+            format!(
+                "{alpha_z} with dt {} and tau {tau}: the phase x or a kernel width is not finite",
+                cfg.dt
+            )
+        })?;
         let mut features = basis.clone();
         for (t, &x) in phases.iter().enumerate() {
             features.row_mut(t).scale_mut(x);
@@ -198,9 +213,7 @@ impl Ijspeert {
         }
         if let Some(w) = &cfg.weights {
             check::length("weights", w.len(), dims * cfg.kernels)?;
-            for v in w {
-                check::finite("weights", *v)?;
-            }
+            check::all_finite("weights", w)?;
             p.theta0 = DVector::from_column_slice(w);
         }
         Ok(p)
@@ -224,13 +237,12 @@ impl Ijspeert {
         let mut theta = DVector::zeros(self.theta0.len());
         for d in 0..self.start.len() {
             let y: Vec<f64> = demo.positions().column(d).iter().copied().collect();
-            let yd = Demonstration::derivative(demo.times(), &y);
-            let ydd = Demonstration::derivative(demo.times(), &yd);
+            let (yd, ydd) = demo.derivatives(d)?;
             let target = DVector::from_fn(y.len(), |t, _| {
                 ydd[t] / self.tau.powi(2)
                     - self.alpha_z * (self.beta_z * (self.goal[d] - y[t]) - yd[t] / self.tau)
             });
-            let w = least_squares(&design, &target)?;
+            let w = least_squares(&design, &target, demo, d)?;
             theta.rows_mut(d * self.kernels, self.kernels).copy_from(&w);
         }
         Ok(theta)
@@ -239,14 +251,44 @@ impl Ijspeert {
 
 /// argmin_w |A w - b|^2 through the normal equations, with a ridge of
 /// 1e-10 relative to the Gram matrix's trace for kernels the data barely
-/// reaches.
-pub(crate) fn least_squares(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>> {
+/// reaches. `b` is the forcing target of position column `dim` of `demo`,
+/// one entry per sample: a non-finite entry, or one so large that A^T b
+/// overflows, is named by its line.
+pub(crate) fn least_squares(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    demo: &Demonstration,
+    dim: usize,
+) -> Result<DVector<f64>> {
+    let column = dim + 1;
+    if let Some(t) = b.iter().position(|v| !v.is_finite()) {
+        return Err(demo.error_at(
+            t,
+            format!(
+                "position column {column} = {} makes the forcing target non-finite ({})",
+                show(demo.positions()[(t, dim)]),
+                b[t]
+            ),
+        ));
+    }
+    let rhs = a.tr_mul(b);
+    if !rhs.iter().all(|v| v.is_finite()) {
+        let t = b.iamax();
+        return Err(demo.error_at(
+            t,
+            format!(
+                "position column {column} = {} makes the forcing target {} too large: the normal equations overflow",
+                show(demo.positions()[(t, dim)]),
+                show(b[t])
+            ),
+        ));
+    }
     let mut gram = a.tr_mul(a);
     let ridge = 1e-10 * gram.trace() / gram.nrows() as f64;
     for i in 0..gram.nrows() {
         gram[(i, i)] += ridge;
     }
-    psearch_core::linalg::solve_psd(&gram, &a.tr_mul(b), "the demonstration's normal equations")
+    psearch_core::linalg::solve_psd(&gram, &rhs, "the demonstration's normal equations")
 }
 
 impl PolicyRepresentation for Ijspeert {
@@ -428,4 +470,72 @@ mod tests {
         .to_string();
         assert!(e.contains("/nonexistent/demo.csv"), "{e}");
     }
+
+    #[test]
+    fn sizes_are_refused_before_anything_is_allocated() {
+        for (cfg, key) in [
+            (IjspeertConfig { dt: 1e-300, ..Default::default() }, "dt: "),
+            (IjspeertConfig { dt: 1e-9, ..Default::default() }, "dt: "),
+            (IjspeertConfig { duration: 1e9, ..Default::default() }, "dt: "),
+            (IjspeertConfig { kernels: 1_000_000, ..Default::default() }, "kernels: 1000000 is over"),
+            (IjspeertConfig { kernels: 3000, ..Default::default() }, "kernels: 3000 is over"),
+            (IjspeertConfig { kernels: 1000, dt: 1e-5, ..Default::default() }, "kernels: 1000 kernels x 100001 samples"),
+            (IjspeertConfig { start: Some(vec![0.0; 1001]), goal: Some(vec![1.0; 1001]), ..Default::default() }, "start: 1001 is over"),
+        ] {
+            let t = std::time::Instant::now();
+            let e = Ijspeert::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+            assert!(t.elapsed().as_millis() < 500, "{e}");
+            assert!(e.starts_with(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_unstable_phase_is_refused_not_run() {
+        let cfg = IjspeertConfig { alpha_z: 1e6, ..Default::default() };
+        let e = Ijspeert::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+        assert!(e.starts_with("alpha_z: 1000000 with dt 0.005"), "{e}");
+    }
+
+    fn demo(csv: &str) -> Demonstration {
+        Demonstration::parse(csv).unwrap()
+    }
+
+    #[test]
+    fn a_forcing_target_that_overflows_names_its_line() {
+        // Derivatives of 1e302 over 0.05 s stay finite; / tau^2 with tau =
+        // 0.5 / 100 does not.
+        let mut csv = String::from("t,y\n");
+        for i in 0..21 {
+            let v = if i == 10 { "1e302".into() } else { format!("{}", i as f64 / 20.0) };
+            csv += &format!("{},{v}\n", i as f64 * 0.05);
+        }
+        let dir = std::env::temp_dir().join(format!("psearch-ijs-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("demo.csv"), &csv).unwrap();
+        assert!(demo(&csv).derivatives(0).is_ok());
+        let cfg = IjspeertConfig {
+            duration: 100.0,
+            dt: 0.01,
+            demonstration: Some("demo.csv".into()),
+            ..Default::default()
+        };
+        let options = BuildOptions { base_dir: dir.clone(), ..Default::default() };
+        let e = Ijspeert::new(&cfg, &options).unwrap_err().to_string();
+        let file = dir.join("demo.csv").display().to_string();
+        assert!(e.contains(&file) && e.contains("forcing target"), "{e}");
+        assert!(e.contains("line ") && e.contains("1e302"), "{e}");
+    }
+
+    #[test]
+    fn normal_equations_that_overflow_name_the_largest_target() {
+        let d = demo("t,y\n0,0\n0.1,1\n0.2,2\n0.3,3\n");
+        let a = DMatrix::from_element(4, 2, 1.0);
+        let b = DVector::from_vec(vec![1.0, 1.5e308, 1.6e308, 1.0]);
+        let e = least_squares(&a, &b, &d, 0).unwrap_err().to_string();
+        assert!(e.starts_with("demonstration: line 4: ") && e.contains("overflow"), "{e}");
+        let b = DVector::from_vec(vec![1.0, f64::NAN, 1.0, 1.0]);
+        let e = least_squares(&a, &b, &d, 0).unwrap_err().to_string();
+        assert!(e.starts_with("demonstration: line 3: ") && e.contains("non-finite"), "{e}");
+    }
 }
+

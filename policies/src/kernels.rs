@@ -3,6 +3,46 @@
 use nalgebra::{DMatrix, DVector};
 use psearch_core::{Error, Result, Trajectory};
 
+use crate::Demonstration;
+
+/// Entries (samples x kernels) of one basis or feature matrix a primitive
+/// precomputes: 50 million, 400 MB of f64 and about as many `exp` calls.
+/// The DMP keeps three such matrices' worth (the basis and its RK4
+/// features at half steps), the Ijspeert primitive two.
+pub const MAX_BASIS_ENTRIES: usize = 50_000_000;
+
+/// `steps x kernels` within [`MAX_BASIS_ENTRIES`], before any basis is
+/// built; `matrices` is how many of that size the primitive keeps (for the
+/// memory the error reports).
+pub(crate) fn check_basis_size(steps: usize, kernels: usize, matrices: usize) -> Result<()> {
+    match steps.checked_mul(kernels) {
+        Some(n) if n <= MAX_BASIS_ENTRIES => Ok(()),
+        _ => Err(Error::param(
+            "kernels",
+            format!(
+                "{kernels} kernels x {steps} samples (duration / dt) would need {:.1} GB of basis, over psearch's limit of {MAX_BASIS_ENTRIES} entries per matrix: fewer kernels or a larger dt",
+                steps as f64 * kernels as f64 * matrices as f64 * 8.0 / 1e9
+            ),
+        )),
+    }
+}
+
+/// The least-squares design of a demonstration (samples x kernels) within
+/// [`MAX_BASIS_ENTRIES`], before it is built.
+pub(crate) fn check_design_size(demo: &Demonstration, kernels: usize) -> Result<()> {
+    let samples = demo.times().len();
+    match samples.checked_mul(kernels) {
+        Some(n) if n <= MAX_BASIS_ENTRIES => Ok(()),
+        _ => Err(Error::param(
+            "kernels",
+            format!(
+                "{kernels} kernels x the demonstration's {samples} samples would need a {:.1} GB design matrix, over psearch's limit of {MAX_BASIS_ENTRIES} entries: fewer kernels or a shorter demonstration",
+                samples as f64 * kernels as f64 * 8.0 / 1e9
+            ),
+        )),
+    }
+}
+
 /// Centres c_k = exp(-alpha * t_k), t_k evenly spaced on [0, span], and
 /// widths h_k = 1 / (0.55 (c_{k+1} - c_k))^2, the last repeating the
 /// previous one (the Ijspeert/Schaal heuristic; adjacent kernels overlap
@@ -49,6 +89,19 @@ pub(crate) fn normalized_basis(phases: &[f64], c: &[f64], h: &[f64], scale: f64)
         }
     }
     m
+}
+
+/// A basis with a non-finite entry as an error naming `key`, with `why`.
+pub(crate) fn check_finite_basis(
+    basis: &DMatrix<f64>,
+    key: &str,
+    why: impl FnOnce() -> String,
+) -> Result<()> {
+    if basis.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::param(key, why()))
+    }
 }
 
 /// The size checks every primitive's `rollout_into` makes before integrating.

@@ -7,6 +7,11 @@
 //! - [`demonstration`]: the CSV a primitive's initial weights, start, goal
 //!   and duration can be learned from.
 //!
+//! Every size is checked before anything is allocated: samples
+//! (`duration / dt`), `kernels` and dimensions against
+//! [`psearch_core::limits`], and samples x kernels of the precomputed basis
+//! against [`MAX_BASIS_ENTRIES`].
+//!
 //! Both report their configured duration and goal through
 //! [`PolicyRepresentation::duration`](psearch_core::PolicyRepresentation::duration)
 //! and [`goal`](psearch_core::PolicyRepresentation::goal).
@@ -18,5 +23,6 @@ pub mod ijspeert;
 mod kernels;
 
 pub use demonstration::Demonstration;
+pub use kernels::MAX_BASIS_ENTRIES;
 pub use dmp::{Dmp, DmpConfig};
 pub use ijspeert::{Ijspeert, IjspeertConfig};

@@ -98,33 +98,46 @@ impl TrajectoryFit {
                     .map(|i| amplitude * (i as f64 / divisor).sin())
                     .collect()
             }
-            Target::Values { values } => values.clone(),
+            Target::Values { values } => {
+                check::length("target.values", values.len(), steps)?;
+                check::all_finite("target.values", values)?;
+                values.clone()
+            }
             Target::File { path } => {
                 let path = ctx.resolve(path);
                 let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-                text.lines()
-                    .map(str::trim)
-                    .filter(|l| !l.is_empty())
+                // Numbered before blank lines are dropped: errors name the
+                // file's own line.
+                let values = text
+                    .lines()
                     .enumerate()
-                    .map(|(i, l)| {
-                        l.parse::<f64>().map_err(|_| {
-                            Error::param(
-                                "target.path",
-                                format!(
-                                    "{}: line {}: `{l}` is not a number",
-                                    path.display(),
-                                    i + 1
-                                ),
-                            )
-                        })
+                    .map(|(i, l)| (i + 1, l.trim()))
+                    .filter(|(_, l)| !l.is_empty())
+                    .map(|(no, l)| match l.parse::<f64>() {
+                        Ok(v) if v.is_finite() => Ok(v),
+                        Ok(_) => Err(Error::param(
+                            "target.path",
+                            format!("{}: line {no}: `{l}` is not finite", path.display()),
+                        )),
+                        Err(_) => Err(Error::param(
+                            "target.path",
+                            format!("{}: line {no}: `{l}` is not a number", path.display()),
+                        )),
                     })
-                    .collect::<Result<_>>()?
+                    .collect::<Result<Vec<f64>>>()?;
+                if values.len() != steps {
+                    return Err(Error::param(
+                        "target.path",
+                        format!(
+                            "{}: must have {steps} values (one per trajectory sample), got {}",
+                            path.display(),
+                            values.len()
+                        ),
+                    ));
+                }
+                values
             }
         };
-        check::length("target", values.len(), steps)?;
-        for v in &values {
-            check::finite("target", *v)?;
-        }
         Ok(TrajectoryFit {
             rewards: vec![0.0; steps],
             target: values,
@@ -222,4 +235,35 @@ mod tests {
             .to_string();
         assert!(e.starts_with("target"), "{e}");
     }
+
+    #[test]
+    fn bad_targets_name_the_entry_or_the_file_line() {
+        let ctx = BuildOptions::default();
+        let e = TrajectoryFit::new(
+            &Target::Values {
+                values: vec![0.5, f64::INFINITY, 0.0],
+            },
+            3,
+            &ctx,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("target.values[1]: must be finite"), "{e}");
+        let dir = std::env::temp_dir().join(format!("psearch-target-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("g.txt");
+        let at = |text: &str| {
+            std::fs::write(&file, text).unwrap();
+            TrajectoryFit::new(&Target::File { path: file.clone() }, 3, &ctx)
+        };
+        // Blank lines count: the bad value is on the file's line 4.
+        for (text, want) in [("0\n\n1\nx\n", "line 4: `x` is not a number"), ("0\n\n1\ninf\n", "line 4: `inf` is not finite")] {
+            let e = at(text).unwrap_err().to_string();
+            assert!(e.starts_with("target.path: ") && e.contains(&file.display().to_string()) && e.contains(want), "{e}");
+        }
+        let e = at("0\n1\n").unwrap_err().to_string();
+        assert!(e.starts_with("target.path: ") && e.contains("must have 3 values") && e.contains("got 2"), "{e}");
+        assert_eq!(at("0\n\n1\n2\n").unwrap().target(), &[0.0, 1.0, 2.0]);
+    }
 }
+

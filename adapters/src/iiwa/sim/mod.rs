@@ -237,7 +237,11 @@ fn check_loopback(what: &str, addr: &SocketAddr) -> Result<()> {
 
 /// Starts a virtual iiwa on `listen` (loopback only; port 0 picks one).
 pub fn spawn(listen: SocketAddr, options: SimOptions) -> Result<SimHandle> {
+    // Every address is checked before anything is bound.
     check_loopback("listen", &listen)?;
+    if let Some(c) = &options.camera_listen {
+        check_loopback("camera_listen", c)?;
+    }
     if !(options.servo_time_constant_s.is_finite() && options.servo_time_constant_s > 0.0) {
         return Err(IiwaError::config("servo_time_constant_s", "must be > 0"));
     }
@@ -260,7 +264,6 @@ pub fn spawn(listen: SocketAddr, options: SimOptions) -> Result<SimHandle> {
         .map_err(|e| IiwaError::io(format!("{addr}: socket options"), e))?;
     let camera_socket = match options.camera_listen {
         Some(c) => {
-            check_loopback("camera_listen", &c)?;
             let s = UdpSocket::bind(c)
                 .map_err(|e| IiwaError::io(format!("camera: binding UDP {c}"), e))?;
             s.set_read_timeout(Some(Duration::from_millis(50)))
@@ -307,6 +310,8 @@ pub fn spawn(listen: SocketAddr, options: SimOptions) -> Result<SimHandle> {
 
 /// Runs a virtual iiwa on `listen` in the foreground until a client sends
 /// `end`. This is what `psearch iiwa-sim --listen 127.0.0.1:PORT` calls.
+/// It says where it listens only once both sockets are bound, so a refused
+/// address or a busy port is the only thing printed.
 pub fn serve(listen: SocketAddr, options: SimOptions) -> Result<()> {
     let handle = spawn(listen, options)?;
     eprintln!(
