@@ -413,6 +413,24 @@ impl ExplorerConfig for DiagonalAdaptiveConfig {
     }
 }
 
+/// Entries of the eigenvector blocks Psi (dims x kernels^2) a correlated
+/// Sigma may hold: 100 million, 800 MB. `pi-bb-covariance` also rebuilds
+/// and eigendecomposes Sigma of that size after every update.
+pub const MAX_SIGMA_ENTRIES: usize = 100_000_000;
+
+/// The policy's dims x kernels^2 within [`MAX_SIGMA_ENTRIES`], checked
+/// before any block of Sigma is allocated.
+pub(crate) fn check_sigma_size(policy: &dyn PolicyRepresentation) -> Result<()> {
+    let (dims, k) = (policy.dims(), policy.kernels());
+    match k.checked_mul(k).and_then(|kk| kk.checked_mul(dims)) {
+        Some(n) if n <= MAX_SIGMA_ENTRIES => Ok(()),
+        _ => Err(Error::Config(format!(
+            "a correlated Sigma for {dims} dimensions of {k} kernels would hold {dims} blocks of {k} x {k} ({:.1} GB), over psearch's limit of {MAX_SIGMA_ENTRIES} entries: fewer policy.kernels or dimensions, or a diagonal explorer",
+            dims as f64 * k as f64 * k as f64 * 8.0 / 1e9
+        ))),
+    }
+}
+
 /// beta R^-1 in eigen form for every dimension: Psi = eigenvectors of R,
 /// Lambda = beta / eigenvalues of R (R = A2^T A2, the smoothness metric).
 /// The starting Sigma of `correlated` and `eigen-lambda`, for explorers of
@@ -421,6 +439,7 @@ impl ExplorerConfig for DiagonalAdaptiveConfig {
 /// `beta` must be a positive finite number (the error names `beta_0`).
 pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
     check::positive("beta_0", beta)?;
+    check_sigma_size(policy)?;
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {

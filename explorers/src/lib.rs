@@ -28,7 +28,7 @@ pub mod smoothness;
 
 pub use explorer::{
     CorrelatedConfig, DiagonalAdaptiveConfig, DiagonalConstantConfig, EigenExplorer,
-    EigenLambdaConfig, Noise, Rule, Schedule, StepSize, lower_bound_eigenvalues,
+    EigenLambdaConfig, MAX_SIGMA_ENTRIES, Noise, Rule, Schedule, StepSize, lower_bound_eigenvalues,
     lower_bound_eigenvalues_with, scaled_r_inverse,
 };
 pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};

@@ -74,6 +74,7 @@ impl ExplorerConfig for PiBbCovarianceConfig {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Explorer>> {
         let policy = ctx.policy()?;
         let (dims, k) = (policy.dims(), policy.kernels());
+        crate::explorer::check_sigma_size(policy)?;
         let initial = match (self.variance, self.beta_0) {
             (Some(v), None) => {
                 check::positive("variance", v)?;

@@ -130,7 +130,7 @@ impl Demonstration {
     /// what` (the file left out when the demonstration was parsed from
     /// text).
     pub fn error_at(&self, i: usize, what: impl std::fmt::Display) -> Error {
-        let line = self.lines.get(i).copied().unwrap_or(0);
+        let line = self.line(i);
         match &self.path {
             Some(p) => Error::Config(format!("demonstration {}: line {line}: {what}", p.display())),
             None => Error::Config(format!("demonstration: line {line}: {what}")),
@@ -150,6 +150,23 @@ impl Demonstration {
         Ok((yd, ydd))
     }
 
+    /// The sample within `radius` of sample `i` whose position in column
+    /// `dim` is largest in magnitude: the one a finite-difference stencil
+    /// around `i` is most sensitive to.
+    pub(crate) fn largest_near(&self, dim: usize, i: usize, radius: usize) -> usize {
+        let y = self.positions.column(dim);
+        let lo = i.saturating_sub(radius);
+        let hi = (i + radius).min(y.len() - 1);
+        (lo..=hi)
+            .max_by(|&a, &b| y[a].abs().total_cmp(&y[b].abs()))
+            .unwrap_or(i)
+    }
+
+    /// The line (from 1) of sample `i`.
+    pub(crate) fn line(&self, i: usize) -> usize {
+        self.lines.get(i).copied().unwrap_or(0)
+    }
+
     /// The first non-finite entry of `derived` (of column `dim`) as an
     /// error naming the sample within `radius` whose position is largest
     /// in magnitude: the value that makes it non-finite (or, when every
@@ -165,11 +182,7 @@ impl Demonstration {
         let Some(i) = derived.iter().position(|v| !v.is_finite()) else {
             return Ok(());
         };
-        let lo = i.saturating_sub(radius);
-        let hi = (i + radius).min(y.len() - 1);
-        let culprit = (lo..=hi)
-            .max_by(|&a, &b| y[a].abs().total_cmp(&y[b].abs()))
-            .unwrap_or(i);
+        let culprit = self.largest_near(dim, i, radius);
         let column = dim + 1;
         if y[culprit].abs() > 1e100 {
             Err(self.error_at(
@@ -177,7 +190,7 @@ impl Demonstration {
                 format!(
                     "position column {column} = {} makes the {what} non-finite (at line {})",
                     show(y[culprit]),
-                    self.lines[i]
+                    self.line(i)
                 ),
             ))
         } else {

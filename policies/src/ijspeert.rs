@@ -261,26 +261,34 @@ pub(crate) fn least_squares(
     dim: usize,
 ) -> Result<DVector<f64>> {
     let column = dim + 1;
-    if let Some(t) = b.iter().position(|v| !v.is_finite()) {
-        return Err(demo.error_at(
-            t,
+    // The forcing target at sample t uses the positions up to two samples
+    // away (through the second derivative): name the largest of them when
+    // it is huge, else the sample itself (the gains or the spacing made it).
+    let blame = |t: usize, what: String| {
+        let near = demo.largest_near(dim, t, 2);
+        let c = if demo.positions()[(near, dim)].abs() > 1e100 {
+            near
+        } else {
+            t
+        };
+        demo.error_at(
+            c,
             format!(
-                "position column {column} = {} makes the forcing target non-finite ({})",
-                show(demo.positions()[(t, dim)]),
-                b[t]
+                "position column {column} = {} makes the forcing target {what} (at line {})",
+                show(demo.positions()[(c, dim)]),
+                demo.line(t)
             ),
-        ));
+        )
+    };
+    if let Some(t) = b.iter().position(|v| !v.is_finite()) {
+        return Err(blame(t, format!("non-finite ({})", b[t])));
     }
     let rhs = a.tr_mul(b);
     if !rhs.iter().all(|v| v.is_finite()) {
         let t = b.iamax();
-        return Err(demo.error_at(
+        return Err(blame(
             t,
-            format!(
-                "position column {column} = {} makes the forcing target {} too large: the normal equations overflow",
-                show(demo.positions()[(t, dim)]),
-                show(b[t])
-            ),
+            format!("{} too large: the normal equations overflow", show(b[t])),
         ));
     }
     let mut gram = a.tr_mul(a);

@@ -216,3 +216,24 @@ fn diagonal_explorers_take_exactly_one_of_variance_and_variances() {
         assert!(e.starts_with("explorer.variances: must have 10 entries"), "{e}");
     }
 }
+
+#[test]
+fn a_correlated_sigma_too_large_to_hold_is_refused_before_it_is_built() {
+    let starts = vec!["0.0"; 200].join(",");
+    let p = IJSPEERT
+        .replace("kernels = 10", "kernels = 1000")
+        .replace("start = [0.0]\ngoal = [1.0]", &format!("start = [{starts}]\ngoal = [{starts}]"));
+    for explorer in [
+        EXPLORER,
+        "type = \"eigen-lambda\"",
+        "type = \"pi-bb-covariance\"\nvariance = 1.0",
+    ] {
+        let text = config(&p, explorer).replace("rollouts = 20", "rollouts = 2");
+        let e = refused_quickly(&text);
+        assert!(e.contains("policy.kernels") && e.contains("limit"), "{explorer}: {e}");
+    }
+    // A diagonal Sigma of the same size holds no blocks.
+    let text = config(&p, "type = \"diagonal-constant\"\nvariance = 1.0")
+        .replace("rollouts = 20", "rollouts = 2");
+    assert_eq!(check(&text), Ok(()));
+}
