@@ -43,11 +43,17 @@ fn refused(args: &[&str]) -> String {
 #[test]
 fn a_non_loopback_address_is_refused_before_anything_is_printed() {
     let e = refused(&["--listen", "0.0.0.0:0", "--no-camera"]);
-    assert!(e.contains("loopback only") && e.contains("0.0.0.0:0"), "{e}");
+    assert!(
+        e.contains("loopback only") && e.contains("0.0.0.0:0"),
+        "{e}"
+    );
     assert_eq!(e.lines().count(), 1, "{e}");
     // The camera's address too, before the robot's port is bound.
     let e = refused(&["--listen", "127.0.0.1:0", "--camera", "0.0.0.0:0"]);
-    assert!(e.contains("camera_listen") && e.contains("loopback only"), "{e}");
+    assert!(
+        e.contains("camera_listen") && e.contains("loopback only"),
+        "{e}"
+    );
     assert_eq!(e.lines().count(), 1, "{e}");
 }
 

@@ -132,7 +132,10 @@ impl Demonstration {
     pub fn error_at(&self, i: usize, what: impl std::fmt::Display) -> Error {
         let line = self.line(i);
         match &self.path {
-            Some(p) => Error::Config(format!("demonstration {}: line {line}: {what}", p.display())),
+            Some(p) => Error::Config(format!(
+                "demonstration {}: line {line}: {what}",
+                p.display()
+            )),
             None => Error::Config(format!("demonstration: line {line}: {what}")),
         }
     }
@@ -305,17 +308,27 @@ mod tests {
     fn derivatives_that_overflow_name_the_line_and_value() {
         let mut csv = String::from("t,x\n");
         for i in 0..10 {
-            let v = if i == 5 { "1e308".to_string() } else { format!("{i}") };
+            let v = if i == 5 {
+                "1e308".to_string()
+            } else {
+                format!("{i}")
+            };
             csv += &format!("{},{v}\n", i as f64 * 0.01);
         }
         let d = Demonstration::parse(&csv).unwrap();
         // Sample 5 is on line 7 (the header is line 1).
         let e = d.derivatives(0).unwrap_err().to_string();
-        assert!(e.contains("line 7") && e.contains("1e308") && e.contains("velocity"), "{e}");
+        assert!(
+            e.contains("line 7") && e.contains("1e308") && e.contains("velocity"),
+            "{e}"
+        );
         // Samples 1e-200 s apart: finite values, a non-finite second derivative.
         let d = Demonstration::parse("t,x\n0,0\n1e-200,1\n2e-200,2\n3e-200,4\n").unwrap();
         let e = d.derivatives(0).unwrap_err().to_string();
-        assert!(e.contains("line ") && e.contains("too close in time"), "{e}");
+        assert!(
+            e.contains("line ") && e.contains("too close in time"),
+            "{e}"
+        );
         let d = Demonstration::parse("t,x\n0,0\n0.1,1\n0.2,2\n0.3,4\n").unwrap();
         assert!(d.derivatives(0).is_ok());
     }
@@ -336,8 +349,13 @@ mod tests {
     #[test]
     fn too_many_columns_are_refused_before_the_rows_are_read() {
         let header = format!("t{}", ",x".repeat(1001));
-        let e = Demonstration::parse(&format!("{header}\n")).unwrap_err().to_string();
-        assert!(e.contains("1001 position columns") && e.contains("limit"), "{e}");
+        let e = Demonstration::parse(&format!("{header}\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("1001 position columns") && e.contains("limit"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -349,7 +367,8 @@ mod tests {
         let d = Demonstration::load(&path).unwrap();
         let e = d.derivatives(0).unwrap_err().to_string();
         assert!(
-            e.starts_with(&format!("demonstration {}: line 3: ", path.display())) && e.contains("1e308"),
+            e.starts_with(&format!("demonstration {}: line 3: ", path.display()))
+                && e.contains("1e308"),
             "{e}"
         );
         assert_eq!(show(1e308), "1e308");

@@ -492,17 +492,50 @@ mod tests {
     #[test]
     fn sizes_are_refused_before_anything_is_allocated() {
         for (cfg, key) in [
-            (DmpConfig { dt: Some(1e-300), ..plain(1.0, 10, 0.0, 1.0) }, "dt: "),
-            (DmpConfig { dt: Some(1e-12), ..plain(1.0, 10, 0.0, 1.0) }, "dt: "),
+            (
+                DmpConfig {
+                    dt: Some(1e-300),
+                    ..plain(1.0, 10, 0.0, 1.0)
+                },
+                "dt: ",
+            ),
+            (
+                DmpConfig {
+                    dt: Some(1e-12),
+                    ..plain(1.0, 10, 0.0, 1.0)
+                },
+                "dt: ",
+            ),
             (plain(1e9, 10, 0.0, 1.0), "dt: "),
-            (DmpConfig { dt: None, ..plain(1e9, 10, 0.0, 1.0) }, "dt: "),
+            (
+                DmpConfig {
+                    dt: None,
+                    ..plain(1e9, 10, 0.0, 1.0)
+                },
+                "dt: ",
+            ),
             (plain(1.0, 1_000_000, 0.0, 1.0), "kernels: 1000000 is over"),
             (plain(1.0, 3000, 0.0, 1.0), "kernels: 3000 is over"),
-            (DmpConfig { dt: Some(1e-5), ..plain(1.0, 1000, 0.0, 1.0) }, "kernels: 1000 kernels x 100000 samples"),
-            (DmpConfig { start: Some(vec![0.0; 1001]), goal: Some(vec![1.0; 1001]), ..plain(1.0, 10, 0.0, 1.0) }, "start: 1001 is over"),
+            (
+                DmpConfig {
+                    dt: Some(1e-5),
+                    ..plain(1.0, 1000, 0.0, 1.0)
+                },
+                "kernels: 1000 kernels x 100000 samples",
+            ),
+            (
+                DmpConfig {
+                    start: Some(vec![0.0; 1001]),
+                    goal: Some(vec![1.0; 1001]),
+                    ..plain(1.0, 10, 0.0, 1.0)
+                },
+                "start: 1001 is over",
+            ),
         ] {
             let t = std::time::Instant::now();
-            let e = Dmp::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+            let e = Dmp::new(&cfg, &BuildOptions::default())
+                .unwrap_err()
+                .to_string();
             assert!(t.elapsed().as_millis() < 500, "{e}");
             assert!(e.starts_with(key), "{e}");
         }
@@ -510,11 +543,23 @@ mod tests {
 
     #[test]
     fn merged_kernel_centres_are_refused_not_run() {
-        let cfg = DmpConfig { alpha: 1000.0, ..plain(1.0, 10, 0.0, 1.0) };
-        let e = Dmp::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+        let cfg = DmpConfig {
+            alpha: 1000.0,
+            ..plain(1.0, 10, 0.0, 1.0)
+        };
+        let e = Dmp::new(&cfg, &BuildOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("alpha: 1000 with tau 1"), "{e}");
         // A fast but representable decay still builds.
-        Dmp::new(&DmpConfig { alpha: 20.0, ..plain(1.0, 10, 0.0, 1.0) }, &BuildOptions::default()).unwrap();
+        Dmp::new(
+            &DmpConfig {
+                alpha: 20.0,
+                ..plain(1.0, 10, 0.0, 1.0)
+            },
+            &BuildOptions::default(),
+        )
+        .unwrap();
     }
 
     proptest! {

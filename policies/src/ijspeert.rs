@@ -482,16 +482,62 @@ mod tests {
     #[test]
     fn sizes_are_refused_before_anything_is_allocated() {
         for (cfg, key) in [
-            (IjspeertConfig { dt: 1e-300, ..Default::default() }, "dt: "),
-            (IjspeertConfig { dt: 1e-9, ..Default::default() }, "dt: "),
-            (IjspeertConfig { duration: 1e9, ..Default::default() }, "dt: "),
-            (IjspeertConfig { kernels: 1_000_000, ..Default::default() }, "kernels: 1000000 is over"),
-            (IjspeertConfig { kernels: 3000, ..Default::default() }, "kernels: 3000 is over"),
-            (IjspeertConfig { kernels: 1000, dt: 1e-5, ..Default::default() }, "kernels: 1000 kernels x 100001 samples"),
-            (IjspeertConfig { start: Some(vec![0.0; 1001]), goal: Some(vec![1.0; 1001]), ..Default::default() }, "start: 1001 is over"),
+            (
+                IjspeertConfig {
+                    dt: 1e-300,
+                    ..Default::default()
+                },
+                "dt: ",
+            ),
+            (
+                IjspeertConfig {
+                    dt: 1e-9,
+                    ..Default::default()
+                },
+                "dt: ",
+            ),
+            (
+                IjspeertConfig {
+                    duration: 1e9,
+                    ..Default::default()
+                },
+                "dt: ",
+            ),
+            (
+                IjspeertConfig {
+                    kernels: 1_000_000,
+                    ..Default::default()
+                },
+                "kernels: 1000000 is over",
+            ),
+            (
+                IjspeertConfig {
+                    kernels: 3000,
+                    ..Default::default()
+                },
+                "kernels: 3000 is over",
+            ),
+            (
+                IjspeertConfig {
+                    kernels: 1000,
+                    dt: 1e-5,
+                    ..Default::default()
+                },
+                "kernels: 1000 kernels x 100001 samples",
+            ),
+            (
+                IjspeertConfig {
+                    start: Some(vec![0.0; 1001]),
+                    goal: Some(vec![1.0; 1001]),
+                    ..Default::default()
+                },
+                "start: 1001 is over",
+            ),
         ] {
             let t = std::time::Instant::now();
-            let e = Ijspeert::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+            let e = Ijspeert::new(&cfg, &BuildOptions::default())
+                .unwrap_err()
+                .to_string();
             assert!(t.elapsed().as_millis() < 500, "{e}");
             assert!(e.starts_with(key), "{e}");
         }
@@ -499,8 +545,13 @@ mod tests {
 
     #[test]
     fn an_unstable_phase_is_refused_not_run() {
-        let cfg = IjspeertConfig { alpha_z: 1e6, ..Default::default() };
-        let e = Ijspeert::new(&cfg, &BuildOptions::default()).unwrap_err().to_string();
+        let cfg = IjspeertConfig {
+            alpha_z: 1e6,
+            ..Default::default()
+        };
+        let e = Ijspeert::new(&cfg, &BuildOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("alpha_z: 1000000 with dt 0.005"), "{e}");
     }
 
@@ -514,7 +565,11 @@ mod tests {
         // 0.5 / 100 does not.
         let mut csv = String::from("t,y\n");
         for i in 0..21 {
-            let v = if i == 10 { "1e302".into() } else { format!("{}", i as f64 / 20.0) };
+            let v = if i == 10 {
+                "1e302".into()
+            } else {
+                format!("{}", i as f64 / 20.0)
+            };
             csv += &format!("{},{v}\n", i as f64 * 0.05);
         }
         let dir = std::env::temp_dir().join(format!("psearch-ijs-big-{}", std::process::id()));
@@ -527,7 +582,10 @@ mod tests {
             demonstration: Some("demo.csv".into()),
             ..Default::default()
         };
-        let options = BuildOptions { base_dir: dir.clone(), ..Default::default() };
+        let options = BuildOptions {
+            base_dir: dir.clone(),
+            ..Default::default()
+        };
         let e = Ijspeert::new(&cfg, &options).unwrap_err().to_string();
         let file = dir.join("demo.csv").display().to_string();
         assert!(e.contains(&file) && e.contains("forcing target"), "{e}");
@@ -540,10 +598,15 @@ mod tests {
         let a = DMatrix::from_element(4, 2, 1.0);
         let b = DVector::from_vec(vec![1.0, 1.5e308, 1.6e308, 1.0]);
         let e = least_squares(&a, &b, &d, 0).unwrap_err().to_string();
-        assert!(e.starts_with("demonstration: line 4: ") && e.contains("overflow"), "{e}");
+        assert!(
+            e.starts_with("demonstration: line 4: ") && e.contains("overflow"),
+            "{e}"
+        );
         let b = DVector::from_vec(vec![1.0, f64::NAN, 1.0, 1.0]);
         let e = least_squares(&a, &b, &d, 0).unwrap_err().to_string();
-        assert!(e.starts_with("demonstration: line 3: ") && e.contains("non-finite"), "{e}");
+        assert!(
+            e.starts_with("demonstration: line 3: ") && e.contains("non-finite"),
+            "{e}"
+        );
     }
 }
-

@@ -23,6 +23,6 @@ pub mod ijspeert;
 mod kernels;
 
 pub use demonstration::Demonstration;
-pub use kernels::MAX_BASIS_ENTRIES;
 pub use dmp::{Dmp, DmpConfig};
 pub use ijspeert::{Ijspeert, IjspeertConfig};
+pub use kernels::MAX_BASIS_ENTRIES;

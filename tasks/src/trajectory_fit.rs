@@ -257,13 +257,25 @@ mod tests {
             TrajectoryFit::new(&Target::File { path: file.clone() }, 3, &ctx)
         };
         // Blank lines count: the bad value is on the file's line 4.
-        for (text, want) in [("0\n\n1\nx\n", "line 4: `x` is not a number"), ("0\n\n1\ninf\n", "line 4: `inf` is not finite")] {
+        for (text, want) in [
+            ("0\n\n1\nx\n", "line 4: `x` is not a number"),
+            ("0\n\n1\ninf\n", "line 4: `inf` is not finite"),
+        ] {
             let e = at(text).unwrap_err().to_string();
-            assert!(e.starts_with("target.path: ") && e.contains(&file.display().to_string()) && e.contains(want), "{e}");
+            assert!(
+                e.starts_with("target.path: ")
+                    && e.contains(&file.display().to_string())
+                    && e.contains(want),
+                "{e}"
+            );
         }
         let e = at("0\n1\n").unwrap_err().to_string();
-        assert!(e.starts_with("target.path: ") && e.contains("must have 3 values") && e.contains("got 2"), "{e}");
+        assert!(
+            e.starts_with("target.path: ")
+                && e.contains("must have 3 values")
+                && e.contains("got 2"),
+            "{e}"
+        );
         assert_eq!(at("0\n\n1\n2\n").unwrap().target(), &[0.0, 1.0, 2.0]);
     }
 }
-

@@ -14,7 +14,8 @@ use psearch_tasks as _;
 use psearch_updaters as _;
 
 const IJSPEERT: &str = "type = \"ijspeert\"\nkernels = 10\nstart = [0.0]\ngoal = [1.0]";
-const DMP: &str = "type = \"dmp\"\nkernels = 10\nduration = 1.0\ndt = 0.01\nstart = [0.0]\ngoal = [1.0]";
+const DMP: &str =
+    "type = \"dmp\"\nkernels = 10\nduration = 1.0\ndt = 0.01\nstart = [0.0]\ngoal = [1.0]";
 const EXPLORER: &str = "type = \"correlated\"\nbeta_0 = 3000.0";
 
 fn config(policy: &str, explorer: &str) -> String {
@@ -64,7 +65,10 @@ fn step_counts_are_refused_before_they_wrap_or_allocate() {
         (format!("{IJSPEERT}\nduration = 1e9"), "policy.dt: "),
         (DMP.replace("dt = 0.01", "dt = 1e-300"), "policy.dt: "),
         (DMP.replace("dt = 0.01", "dt = 1e-12"), "policy.dt: "),
-        (DMP.replace("duration = 1.0", "duration = 1e9"), "policy.dt: "),
+        (
+            DMP.replace("duration = 1.0", "duration = 1e9"),
+            "policy.dt: ",
+        ),
         // Without a dt, the DMP's default 0.01 s.
         (
             DMP.replace("duration = 1.0", "duration = 1e9")
@@ -93,7 +97,10 @@ fn kernel_counts_are_refused_before_any_basis_is_built() {
         }
     }
     // Within MAX_KERNELS but a basis of 1000 kernels x 1e5 samples (0.8 GB).
-    let p = format!("{}\ndt = 1e-5", IJSPEERT.replace("kernels = 10", "kernels = 1000"));
+    let p = format!(
+        "{}\ndt = 1e-5",
+        IJSPEERT.replace("kernels = 10", "kernels = 1000")
+    );
     let e = refused_quickly(&config(&p, EXPLORER));
     assert!(e.starts_with("policy.kernels: ") && e.contains("GB"), "{e}");
 }
@@ -101,13 +108,22 @@ fn kernel_counts_are_refused_before_any_basis_is_built() {
 #[test]
 fn dimension_counts_are_refused() {
     let zeros = vec!["0.0"; 1001].join(",");
-    let p = IJSPEERT.replace("start = [0.0]\ngoal = [1.0]", &format!("start = [{zeros}]\ngoal = [{zeros}]"));
+    let p = IJSPEERT.replace(
+        "start = [0.0]\ngoal = [1.0]",
+        &format!("start = [{zeros}]\ngoal = [{zeros}]"),
+    );
     let e = refused_quickly(&config(&p, EXPLORER));
     assert!(e.starts_with("policy.start: 1001 is over"), "{e}");
-    let p = DMP.replace("start = [0.0]\ngoal = [1.0]", &format!("start = [{zeros}]\ngoal = [{zeros}]"));
+    let p = DMP.replace(
+        "start = [0.0]\ngoal = [1.0]",
+        &format!("start = [{zeros}]\ngoal = [{zeros}]"),
+    );
     let e = refused_quickly(&config(&p, EXPLORER));
     assert!(e.starts_with("policy.start: 1001 is over"), "{e}");
-    let e = refused_quickly(&config(&IJSPEERT.replace("start = [0.0]", "start = []"), EXPLORER));
+    let e = refused_quickly(&config(
+        &IJSPEERT.replace("start = [0.0]", "start = []"),
+        EXPLORER,
+    ));
     assert!(e.starts_with("policy.start: must be at least 1"), "{e}");
 }
 
@@ -144,7 +160,10 @@ fn a_demonstration_that_overflows_names_its_file_line_and_value() {
             e.contains(&file) && e.contains("line 7") && e.contains("1e308"),
             "{policy}: {e}"
         );
-        assert!(!e.contains("normal equations has a non-finite entry"), "{e}");
+        assert!(
+            !e.contains("normal equations has a non-finite entry"),
+            "{e}"
+        );
         // Non-finite values.
         for (line, bad) in [(5, "0.15,inf"), (5, "0.15,NaN"), (5, "0.15,-inf")] {
             let dir = demonstration("inf", Some((line, bad)));
@@ -158,11 +177,7 @@ fn a_demonstration_that_overflows_names_its_file_line_and_value() {
 #[test]
 fn times_that_overflow_when_rebased_are_named() {
     let dir = folder("times");
-    std::fs::write(
-        dir.join("demo.csv"),
-        "t,x\n-1e308,0\n0,0.5\n1e308,1\n",
-    )
-    .unwrap();
+    std::fs::write(dir.join("demo.csv"), "t,x\n-1e308,0\n0,0.5\n1e308,1\n").unwrap();
     let text = config(
         "type = \"dmp\"\nkernels = 10\ndemonstration = \"demo.csv\"",
         EXPLORER,
@@ -179,7 +194,10 @@ const DIAGONALS: [&str; 2] = ["diagonal-constant", "diagonal-adaptive"];
 #[test]
 fn diagonal_explorers_take_variances_alone() {
     // 10 kernels x 1 dimension.
-    let variances = (1..=10).map(|i| format!("{i}.0")).collect::<Vec<_>>().join(", ");
+    let variances = (1..=10)
+        .map(|i| format!("{i}.0"))
+        .collect::<Vec<_>>()
+        .join(", ");
     for ty in DIAGONALS {
         let explorer = format!("type = \"{ty}\"\nvariances = [{variances}]");
         assert_eq!(check(&config(IJSPEERT, &explorer)), Ok(()), "{ty}");
@@ -190,18 +208,34 @@ fn diagonal_explorers_take_variances_alone() {
 
 #[test]
 fn diagonal_explorers_take_exactly_one_of_variance_and_variances() {
-    let good = (1..=10).map(|i| format!("{i}.0")).collect::<Vec<_>>().join(", ");
+    let good = (1..=10)
+        .map(|i| format!("{i}.0"))
+        .collect::<Vec<_>>()
+        .join(", ");
     for ty in DIAGONALS {
         let explorer = format!("type = \"{ty}\"\nvariance = -1.0\nvariances = [{good}]");
         let e = check(&config(IJSPEERT, &explorer)).unwrap_err();
-        assert!(e.starts_with("explorer.variance: ") && e.contains("not both"), "{e}");
+        assert!(
+            e.starts_with("explorer.variance: ") && e.contains("not both"),
+            "{e}"
+        );
         let explorer = format!("type = \"{ty}\"\nvariance = 1.0\nvariances = [{good}]");
         let e = check(&config(IJSPEERT, &explorer)).unwrap_err();
-        assert!(e.starts_with("explorer.variance: ") && e.contains("not both"), "{e}");
+        assert!(
+            e.starts_with("explorer.variance: ") && e.contains("not both"),
+            "{e}"
+        );
         let e = check(&config(IJSPEERT, &format!("type = \"{ty}\""))).unwrap_err();
         assert!(e.starts_with("explorer.variance: missing"), "{e}");
-        let e = check(&config(IJSPEERT, &format!("type = \"{ty}\"\nvariance = -1.0"))).unwrap_err();
-        assert!(e.starts_with("explorer.variance: must be a positive"), "{e}");
+        let e = check(&config(
+            IJSPEERT,
+            &format!("type = \"{ty}\"\nvariance = -1.0"),
+        ))
+        .unwrap_err();
+        assert!(
+            e.starts_with("explorer.variance: must be a positive"),
+            "{e}"
+        );
         for bad in ["-4.0", "0.0", "nan", "inf"] {
             let v = good.replace("4.0", bad);
             let explorer = format!("type = \"{ty}\"\nvariances = [{v}]");
@@ -213,16 +247,20 @@ fn diagonal_explorers_take_exactly_one_of_variance_and_variances() {
         }
         let explorer = format!("type = \"{ty}\"\nvariances = [1.0, 2.0]");
         let e = check(&config(IJSPEERT, &explorer)).unwrap_err();
-        assert!(e.starts_with("explorer.variances: must have 10 entries"), "{e}");
+        assert!(
+            e.starts_with("explorer.variances: must have 10 entries"),
+            "{e}"
+        );
     }
 }
 
 #[test]
 fn a_correlated_sigma_too_large_to_hold_is_refused_before_it_is_built() {
     let starts = vec!["0.0"; 200].join(",");
-    let p = IJSPEERT
-        .replace("kernels = 10", "kernels = 1000")
-        .replace("start = [0.0]\ngoal = [1.0]", &format!("start = [{starts}]\ngoal = [{starts}]"));
+    let p = IJSPEERT.replace("kernels = 10", "kernels = 1000").replace(
+        "start = [0.0]\ngoal = [1.0]",
+        &format!("start = [{starts}]\ngoal = [{starts}]"),
+    );
     for explorer in [
         EXPLORER,
         "type = \"eigen-lambda\"",
@@ -230,7 +268,10 @@ fn a_correlated_sigma_too_large_to_hold_is_refused_before_it_is_built() {
     ] {
         let text = config(&p, explorer).replace("rollouts = 20", "rollouts = 2");
         let e = refused_quickly(&text);
-        assert!(e.contains("policy.kernels") && e.contains("limit"), "{explorer}: {e}");
+        assert!(
+            e.contains("policy.kernels") && e.contains("limit"),
+            "{explorer}: {e}"
+        );
     }
     // A diagonal Sigma of the same size holds no blocks.
     let text = config(&p, "type = \"diagonal-constant\"\nvariance = 1.0")

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use psearch_core::Experiment;
 use psearch_explorers as _;
 use psearch_policies as _;
-use psearch_updaters as _;
 use psearch_tasks::ball_in_cup::render::{
     ball_in_cup_config, record_experiment, write_ball_in_cup_csv,
 };
+use psearch_updaters as _;
 
 fn experiment(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
