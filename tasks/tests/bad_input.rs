@@ -278,3 +278,102 @@ fn a_correlated_sigma_too_large_to_hold_is_refused_before_it_is_built() {
         .replace("rollouts = 20", "rollouts = 2");
     assert_eq!(check(&text), Ok(()));
 }
+
+/// A policy table of random sizes: log-uniform dt and duration, kernel and
+/// dimension counts across their limits, with or without a dt.
+fn random_policy() -> impl proptest::strategy::Strategy<Value = String> {
+    use proptest::prelude::*;
+    (
+        any::<bool>(),
+        -300.0f64..1.0,
+        -3.0f64..10.0,
+        prop_oneof![0usize..40, 990usize..1010, Just(3000), Just(1_000_000)],
+        prop_oneof![0usize..4, 999usize..1002],
+        any::<bool>(),
+    )
+        .prop_map(|(dmp, log_dt, log_duration, kernels, dims, with_dt)| {
+            let dt = 10f64.powf(log_dt);
+            let duration = 10f64.powf(log_duration);
+            let start = vec!["0.0"; dims].join(",");
+            let goal = vec!["1.0"; dims].join(",");
+            let ty = if dmp { "dmp" } else { "ijspeert" };
+            let dt = if with_dt || !dmp {
+                format!("dt = {dt:e}\n")
+            } else {
+                String::new()
+            };
+            format!(
+                "type = \"{ty}\"\nkernels = {kernels}\nduration = {duration:e}\n{dt}start = [{start}]\ngoal = [{goal}]"
+            )
+        })
+}
+
+fn random_explorer() -> impl proptest::strategy::Strategy<Value = String> {
+    use proptest::prelude::*;
+    let value = prop_oneof![
+        Just("1.0".to_string()),
+        Just("-1.0".to_string()),
+        Just("0.0".to_string()),
+        Just("nan".to_string()),
+        Just("1e308".to_string()),
+    ];
+    (
+        prop_oneof![
+            Just("diagonal-constant"),
+            Just("diagonal-adaptive"),
+            Just("correlated"),
+            Just("eigen-lambda")
+        ],
+        proptest::option::of(value.clone()),
+        proptest::option::of(proptest::collection::vec(value, 0..12)),
+    )
+        .prop_map(|(ty, variance, variances)| {
+            let mut t = format!("type = \"{ty}\"\n");
+            match ty {
+                "correlated" | "eigen-lambda" => {
+                    t += &format!("beta_0 = {}\n", variance.unwrap_or("1.0".into()))
+                }
+                _ => {
+                    if let Some(v) = variance {
+                        t += &format!("variance = {v}\n");
+                    }
+                    if let Some(v) = variances {
+                        t += &format!("variances = [{}]\n", v.join(", "));
+                    }
+                }
+            }
+            t
+        })
+}
+
+proptest::proptest! {
+    #![proptest_config(psearch_test_support::proptest_config(48))]
+    /// Random sizes and explorer keys: `check` never panics, answers in
+    /// well under a second, and every error names a key; what it accepts
+    /// runs a few rollouts without a panic.
+    #[test]
+    fn random_sizes_are_checked_and_named(policy in random_policy(), explorer in random_explorer()) {
+        let text = config(&policy, &explorer).replace("rollouts = 20", "rollouts = 3");
+        let (result, took) = check_in(&text, std::env::temp_dir());
+        proptest::prop_assert!(took < Duration::from_secs(2), "took {:?}", took);
+        match result {
+            Err(e) => {
+                let key = e.split(':').next().unwrap_or("");
+                proptest::prop_assert!(
+                    key.starts_with("policy.") || key.starts_with("explorer.") || e.contains("policy.kernels"),
+                    "no key named: {}", e
+                );
+            }
+            Ok(()) => {
+                let options = BuildOptions::default();
+                let loaded = Experiment::parse(&text, &[], options.clone()).unwrap();
+                let mut learner = loaded.experiment.build(&options).unwrap();
+                for _ in 0..3 {
+                    if learner.step().is_err() {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
