@@ -203,7 +203,13 @@ impl Dmp {
         };
         // DMP samples are at dt, 2 dt, ..., duration: one fewer than
         // limits::steps counts (it includes t = 0).
-        let steps = limits::steps(duration, dt)? - 1;
+        let steps = limits::steps(duration, dt).map_err(|e| match (e, cfg.dt, &demo) {
+            (Error::InvalidParameter { key, reason }, None, Some(_)) => Error::param(
+                key,
+                format!("{reason}; dt is the demonstration's mean sample time, give a larger one"),
+            ),
+            (e, ..) => e,
+        })? - 1;
         if steps < 2 {
             return Err(Error::param(
                 "dt",
@@ -539,6 +545,31 @@ mod tests {
             assert!(t.elapsed().as_millis() < 500, "{e}");
             assert!(e.starts_with(key), "{e}");
         }
+    }
+
+    #[test]
+    fn a_demonstration_too_finely_sampled_says_dt_came_from_it() {
+        let mut csv = String::from("t,x\n");
+        for i in 0..=1_000_001 {
+            csv += &format!("{},0\n", i as f64 * 1e-3);
+        }
+        let dir = std::env::temp_dir().join(format!("psearch-dmp-fine-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("demo.csv"), &csv).unwrap();
+        let cfg = DmpConfig {
+            kernels: 1,
+            demonstration: Some("demo.csv".into()),
+            ..Default::default()
+        };
+        let options = BuildOptions {
+            base_dir: dir,
+            ..Default::default()
+        };
+        let e = Dmp::new(&cfg, &options).unwrap_err().to_string();
+        assert!(
+            e.starts_with("dt: ") && e.contains("the demonstration's mean sample time"),
+            "{e}"
+        );
     }
 
     #[test]
