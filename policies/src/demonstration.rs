@@ -236,9 +236,15 @@ impl Demonstration {
 
     /// First derivative of the samples `y` at `times` by second-order
     /// finite differences on the (possibly uneven) grid.
+    ///
+    /// Fewer than two samples have no slope: zeros. `times` must have at
+    /// least as many entries as `y`.
     pub fn derivative(times: &[f64], y: &[f64]) -> Vec<f64> {
         let n = y.len();
         let mut out = vec![0.0; n];
+        if n < 2 {
+            return out;
+        }
         for i in 0..n {
             out[i] = if i == 0 {
                 (y[1] - y[0]) / (times[1] - times[0])
@@ -344,6 +350,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("line 4: "), "{e}");
+    }
+
+    #[test]
+    fn derivative_of_fewer_than_two_samples_is_zero() {
+        assert_eq!(Demonstration::derivative(&[0.0], &[3.0]), vec![0.0]);
+        assert!(Demonstration::derivative(&[], &[]).is_empty());
     }
 
     #[test]
