@@ -448,6 +448,16 @@ pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<
         )));
     }
     let lambda_block: Vec<f64> = mu.iter().map(|m| beta / m).collect();
+    // beta over the smallest eigenvalue of R is the largest variance.
+    if let Some(i) = lambda_block.iter().position(|l| !l.is_finite()) {
+        return Err(Error::param(
+            "beta_0",
+            format!(
+                "{beta:e} / {:e} (an eigenvalue of R) is not a finite variance: give a smaller beta_0",
+                mu[i]
+            ),
+        ));
+    }
     let dims = policy.dims();
     let lambda = DVector::from_iterator(
         dims * k,

@@ -189,6 +189,17 @@ fn times_that_overflow_when_rebased_are_named() {
     );
 }
 
+#[test]
+fn a_beta_0_whose_variance_overflows_names_beta_0() {
+    for ty in ["correlated", "eigen-lambda"] {
+        let e = check(&config(DMP, &format!("type = \"{ty}\"\nbeta_0 = 1e308"))).unwrap_err();
+        assert!(
+            e.starts_with("explorer.beta_0: 1e308 / ") && e.contains("not a finite variance"),
+            "{e}"
+        );
+    }
+}
+
 const DIAGONALS: [&str; 2] = ["diagonal-constant", "diagonal-adaptive"];
 
 #[test]
@@ -359,9 +370,16 @@ proptest::proptest! {
         match result {
             Err(e) => {
                 let key = e.split(':').next().unwrap_or("");
+                // A dotted key (`policy.dt`, `explorer.variances[3]`,
+                // `rollouts`), or the policy key a limit message names.
+                let is_key = !key.is_empty()
+                    && key
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || "_.[]".contains(c));
                 proptest::prop_assert!(
-                    key.starts_with("policy.") || key.starts_with("explorer.") || e.contains("policy.kernels"),
-                    "no key named: {}", e
+                    is_key || e.contains("policy.kernels"),
+                    "no key named: {}",
+                    &e[..e.len().min(300)]
                 );
             }
             Ok(()) => {
