@@ -218,6 +218,7 @@ impl Dmp {
         }
         // The basis (steps rows) and the RK4 features (2 steps + 1 rows).
         kernels::check_basis_size(steps, cfg.kernels, 3)?;
+        kernels::check_trajectory_size(steps, dims)?;
         let (c, h) = kernels::centres_and_widths(cfg.kernels, cfg.alpha / cfg.tau, duration);
         let phase_at = |t: f64| (-cfg.alpha * t / cfg.tau).exp();
         let phase: Vec<f64> = (0..=2 * steps)

@@ -164,6 +164,7 @@ impl Ijspeert {
         let start = cfg.start.clone().unwrap_or_else(|| endpoint(false, 0.0));
         let goal = cfg.goal.clone().unwrap_or_else(|| endpoint(true, 1.0));
         let dims = limits::count("start", start.len(), limits::MAX_DIMS)?;
+        kernels::check_trajectory_size(steps, dims)?;
         check::length("goal", goal.len(), dims)?;
         check::all_finite("start", &start)?;
         check::all_finite("goal", &goal)?;
@@ -482,6 +483,15 @@ mod tests {
     #[test]
     fn sizes_are_refused_before_anything_is_allocated() {
         for (cfg, key) in [
+            (
+                IjspeertConfig {
+                    dt: 2e-6,
+                    start: Some(vec![0.0; 100]),
+                    goal: Some(vec![1.0; 100]),
+                    ..Default::default()
+                },
+                "dt: 500001 samples (duration / dt) x 100 dimensions",
+            ),
             (
                 IjspeertConfig {
                     dt: 1e-300,

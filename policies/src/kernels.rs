@@ -27,6 +27,26 @@ pub(crate) fn check_basis_size(steps: usize, kernels: usize, matrices: usize) ->
     }
 }
 
+/// Samples x dimensions of one trajectory: 20 million, so its positions,
+/// velocities and accelerations take at most 480 MB (every rollout fills
+/// one).
+pub const MAX_TRAJECTORY_ENTRIES: usize = 20_000_000;
+
+/// `steps x dims` within [`MAX_TRAJECTORY_ENTRIES`], before any rollout
+/// buffer exists.
+pub(crate) fn check_trajectory_size(steps: usize, dims: usize) -> Result<()> {
+    match steps.checked_mul(dims) {
+        Some(n) if n <= MAX_TRAJECTORY_ENTRIES => Ok(()),
+        _ => Err(Error::param(
+            "dt",
+            format!(
+                "{steps} samples (duration / dt) x {dims} dimensions would make trajectories of {:.1} GB (positions, velocities, accelerations), over psearch's limit of {MAX_TRAJECTORY_ENTRIES} samples x dimensions: a larger dt or fewer dimensions",
+                steps as f64 * dims as f64 * 24.0 / 1e9
+            ),
+        )),
+    }
+}
+
 /// The least-squares design of a demonstration (samples x kernels) within
 /// [`MAX_BASIS_ENTRIES`], before it is built.
 pub(crate) fn check_design_size(demo: &Demonstration, kernels: usize) -> Result<()> {

@@ -10,7 +10,8 @@
 //! Every size is checked before anything is allocated: samples
 //! (`duration / dt`), `kernels` and dimensions against
 //! [`psearch_core::limits`], and samples x kernels of the precomputed basis
-//! against [`MAX_BASIS_ENTRIES`].
+//! against [`MAX_BASIS_ENTRIES`], samples x dimensions of a trajectory
+//! against [`MAX_TRAJECTORY_ENTRIES`].
 //!
 //! Both report their configured duration and goal through
 //! [`PolicyRepresentation::duration`](psearch_core::PolicyRepresentation::duration)
@@ -25,4 +26,4 @@ mod kernels;
 pub use demonstration::Demonstration;
 pub use dmp::{Dmp, DmpConfig};
 pub use ijspeert::{Ijspeert, IjspeertConfig};
-pub use kernels::MAX_BASIS_ENTRIES;
+pub use kernels::{MAX_BASIS_ENTRIES, MAX_TRAJECTORY_ENTRIES};
