@@ -326,23 +326,36 @@ fn one() -> f64 {
     1.0
 }
 
-/// The diagonal Sigma_0 of both diagonal explorers: `variance` for every
-/// parameter, or `variances` one per parameter.
+/// The diagonal Sigma_0 of both diagonal explorers: exactly one of
+/// `variance` for every parameter or `variances` one per parameter, each
+/// checked (errors name `variance`, `variances` or `variances[i]`).
 fn diagonal_start(
-    variance: f64,
+    variance: Option<f64>,
     per_parameter: &Option<Vec<f64>>,
     policy: &dyn PolicyRepresentation,
 ) -> Result<Covariance> {
     let n = policy.n_params();
-    let v = match per_parameter {
-        Some(v) => {
+    let v = match (variance, per_parameter) {
+        (None, Some(v)) => {
             check::length("variances", v.len(), n)?;
-            for x in v {
-                check::positive("variances", *x)?;
+            for (i, x) in v.iter().enumerate() {
+                check::positive(&format!("variances[{i}]"), *x)?;
             }
             DVector::from_column_slice(v)
         }
-        None => DVector::from_element(n, check::positive("variance", variance)?),
+        (Some(x), None) => DVector::from_element(n, check::positive("variance", x)?),
+        (Some(_), Some(_)) => {
+            return Err(Error::param(
+                "variance",
+                "give either `variance` (the same for every parameter) or `variances` (one per parameter), not both",
+            ));
+        }
+        (None, None) => {
+            return Err(Error::param(
+                "variance",
+                "missing: give `variance` (the same for every parameter) or `variances` (one per parameter)",
+            ));
+        }
     };
     Covariance::diagonal(policy.dims(), policy.kernels(), v)
 }
@@ -351,9 +364,10 @@ fn diagonal_start(
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DiagonalConstantConfig {
-    /// The variance of every parameter (> 0), unless `variances` is given.
-    pub variance: f64,
-    /// Per-parameter variances (dimension-major), overriding `variance`.
+    /// The variance of every parameter (> 0); give this or `variances`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variance: Option<f64>,
+    /// Per-parameter variances (each > 0, dimension-major); give this or `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variances: Option<Vec<f64>>,
 }
@@ -371,9 +385,10 @@ impl ExplorerConfig for DiagonalConstantConfig {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DiagonalAdaptiveConfig {
-    /// The initial variance of every parameter (> 0), unless `variances` is given.
-    pub variance: f64,
-    /// Per-parameter initial variances (dimension-major), overriding `variance`.
+    /// The initial variance of every parameter (> 0); give this or `variances`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variance: Option<f64>,
+    /// Per-parameter initial variances (each > 0, dimension-major); give this or `variance`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub variances: Option<Vec<f64>>,
     /// Each variance stays within [low, high] x its initial value.
@@ -398,6 +413,24 @@ impl ExplorerConfig for DiagonalAdaptiveConfig {
     }
 }
 
+/// Entries of the eigenvector blocks Psi (dims x kernels^2) a correlated
+/// Sigma may hold: 100 million, 800 MB. `pi-bb-covariance` also rebuilds
+/// and eigendecomposes Sigma of that size after every update.
+pub const MAX_SIGMA_ENTRIES: usize = 100_000_000;
+
+/// The policy's dims x kernels^2 within [`MAX_SIGMA_ENTRIES`], checked
+/// before any block of Sigma is allocated.
+pub(crate) fn check_sigma_size(policy: &dyn PolicyRepresentation) -> Result<()> {
+    let (dims, k) = (policy.dims(), policy.kernels());
+    match k.checked_mul(k).and_then(|kk| kk.checked_mul(dims)) {
+        Some(n) if n <= MAX_SIGMA_ENTRIES => Ok(()),
+        _ => Err(Error::Config(format!(
+            "a correlated Sigma for {dims} dimensions of {k} kernels would hold {dims} blocks of {k} x {k} ({:.1} GB), over psearch's limit of {MAX_SIGMA_ENTRIES} entries: fewer policy.kernels or dimensions, or a diagonal explorer",
+            dims as f64 * k as f64 * k as f64 * 8.0 / 1e9
+        ))),
+    }
+}
+
 /// beta R^-1 in eigen form for every dimension: Psi = eigenvectors of R,
 /// Lambda = beta / eigenvalues of R (R = A2^T A2, the smoothness metric).
 /// The starting Sigma of `correlated` and `eigen-lambda`, for explorers of
@@ -406,6 +439,7 @@ impl ExplorerConfig for DiagonalAdaptiveConfig {
 /// `beta` must be a positive finite number (the error names `beta_0`).
 pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<Covariance> {
     check::positive("beta_0", beta)?;
+    check_sigma_size(policy)?;
     let k = policy.kernels();
     let (mu, vecs) = psearch_core::linalg::symmetric_eigen(&smoothness_metric(k), "R = A2^T A2")?;
     if let Some(m) = mu.iter().find(|m| **m <= 0.0) {
@@ -414,6 +448,16 @@ pub fn scaled_r_inverse(policy: &dyn PolicyRepresentation, beta: f64) -> Result<
         )));
     }
     let lambda_block: Vec<f64> = mu.iter().map(|m| beta / m).collect();
+    // beta over the smallest eigenvalue of R is the largest variance.
+    if let Some(i) = lambda_block.iter().position(|l| !l.is_finite()) {
+        return Err(Error::param(
+            "beta_0",
+            format!(
+                "{beta:e} / {:e} (an eigenvalue of R) is not a finite variance: give a smaller beta_0",
+                mu[i]
+            ),
+        ));
+    }
     let dims = policy.dims();
     let lambda = DVector::from_iterator(
         dims * k,
