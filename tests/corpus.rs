@@ -398,7 +398,9 @@ fn check_case(dir: &Path, work: &Path) -> Result<Vec<String>, String> {
         }
     }
     for s in case.stderr.list() {
-        if !r.stderr.contains(s) {
+        // `{port}` in a pattern is the busy port, as in the arguments.
+        let s = s.replace("{port}", &port.to_string());
+        if !r.stderr.contains(&s) {
             wrong.push(format!("stderr lacks {s:?}"));
         }
     }
