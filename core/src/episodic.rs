@@ -91,6 +91,32 @@ pub fn check_sizes(settings: &LoopSettings, policy: &dyn PolicyRepresentation) -
     )
 }
 
+/// Executes `(index, theta)` jobs in parallel on clones of a simulated task
+/// (one clone and one trajectory buffer per worker); outcomes in job order.
+fn execute_on_clones(
+    task: Box<dyn Task>,
+    policy: &dyn PolicyRepresentation,
+    jobs: &[(usize, &DVector<f64>)],
+) -> Vec<Result<Outcome>> {
+    use rayon::prelude::*;
+    let template = std::sync::Mutex::new(task);
+    jobs.par_iter()
+        .map_init(
+            || {
+                let t = template.lock().map(|t| t.try_clone()).ok().flatten();
+                (t, policy.new_trajectory())
+            },
+            |(task, traj), &(index, theta)| {
+                let task = task
+                    .as_mut()
+                    .ok_or_else(|| Error::Task("the task could not be cloned".into()))?;
+                policy.rollout_into(theta, traj)?;
+                task.execute(traj, index)
+            },
+        )
+        .collect()
+}
+
 /// One parameter vector executed and scored outside the loop ([`Learner::evaluate`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
@@ -357,27 +383,9 @@ impl Learner {
         for index in first..end {
             proposals.push(self.propose_at(index)?);
         }
-        let policy = self.policy.as_ref();
-        let outcomes: Vec<Result<Outcome>> = {
-            use rayon::prelude::*;
-            let template = std::sync::Mutex::new(task);
-            proposals
-                .par_iter()
-                .map_init(
-                    || {
-                        let t = template.lock().map(|t| t.try_clone()).ok().flatten();
-                        (t, policy.new_trajectory())
-                    },
-                    |(task, traj), p| {
-                        let task = task
-                            .as_mut()
-                            .ok_or_else(|| Error::Task("the task could not be cloned".into()))?;
-                        policy.rollout_into(&p.theta, traj)?;
-                        task.execute(traj, p.index)
-                    },
-                )
-                .collect()
-        };
+        let jobs: Vec<(usize, &DVector<f64>)> =
+            proposals.iter().map(|p| (p.index, &p.theta)).collect();
+        let outcomes = execute_on_clones(task, self.policy.as_ref(), &jobs);
         let mut done = 0;
         for (p, outcome) in proposals.into_iter().zip(outcomes) {
             if self.is_done() {
@@ -643,72 +651,59 @@ impl Learner {
     /// length, not finite) is an error of its own entry only.
     pub fn evaluate(&mut self, thetas: &[(usize, DVector<f64>)]) -> Vec<Result<Evaluation>> {
         let n = self.state.theta.len();
-        let check = |index: usize, theta: &DVector<f64>| -> Result<()> {
-            if theta.len() != n {
-                return Err(Error::Dimension {
-                    what: format!("parameter vector {index}"),
-                    expected: n,
-                    got: theta.len(),
-                });
-            }
-            match theta.iter().position(|v| !v.is_finite()) {
-                Some(i) => Err(Error::param(
-                    format!("theta[{i}]"),
-                    format!("must be finite, got {} (vector {index})", theta[i]),
-                )),
-                None => Ok(()),
-            }
-        };
-        let policy = self.policy.as_ref();
-        let cov = self.explorer.covariance();
-        let score = |index: usize, outcome: Outcome, theta: &DVector<f64>| -> Result<Evaluation> {
-            let r = Rollout::new(
-                index,
-                theta.clone(),
-                true,
-                outcome,
-                policy.steps(),
-                cov.clone(),
-            )?;
-            Ok(Evaluation {
-                log_return: r.log_return(),
-                success: r.success,
-                measurement: r.measurement,
+        let checks: Vec<Result<()>> = thetas
+            .iter()
+            .map(|(index, theta)| {
+                if theta.len() != n {
+                    return Err(Error::Dimension {
+                        what: format!("parameter vector {index}"),
+                        expected: n,
+                        got: theta.len(),
+                    });
+                }
+                crate::check::all_finite("theta", theta.as_slice()).map(drop)
             })
-        };
-        match self.task.try_clone() {
-            Some(task) => {
-                use rayon::prelude::*;
-                let template = std::sync::Mutex::new(task);
-                thetas
-                    .par_iter()
-                    .map_init(
-                        || {
-                            let t = template.lock().map(|t| t.try_clone()).ok().flatten();
-                            (t, policy.new_trajectory())
-                        },
-                        |(task, traj), (index, theta)| {
-                            check(*index, theta)?;
-                            let task = task.as_mut().ok_or_else(|| {
-                                Error::Task("the task could not be cloned".into())
-                            })?;
-                            policy.rollout_into(theta, traj)?;
-                            let outcome = task.execute(traj, *index)?;
-                            score(*index, outcome, theta)
-                        },
-                    )
-                    .collect()
-            }
-            None => thetas
+            .collect();
+        let jobs: Vec<(usize, &DVector<f64>)> = thetas
+            .iter()
+            .zip(&checks)
+            .filter(|(_, c)| c.is_ok())
+            .map(|((index, theta), _)| (*index, theta))
+            .collect();
+        let policy = self.policy.as_ref();
+        let outcomes = match self.task.try_clone() {
+            Some(task) => execute_on_clones(task, policy, &jobs),
+            None => jobs
                 .iter()
-                .map(|(index, theta)| {
-                    check(*index, theta)?;
+                .map(|&(index, theta)| {
                     policy.rollout_into(theta, &mut self.trajectory)?;
-                    let outcome = self.task.execute(&self.trajectory, *index)?;
-                    score(*index, outcome, theta)
+                    self.task.execute(&self.trajectory, index)
                 })
                 .collect(),
-        }
+        };
+        let cov = self.explorer.covariance();
+        let mut outcomes = outcomes.into_iter();
+        checks
+            .into_iter()
+            .zip(thetas)
+            .map(|(checked, (index, theta))| {
+                checked?;
+                let outcome = outcomes.next().expect("one outcome per checked theta")?;
+                let r = Rollout::new(
+                    *index,
+                    theta.clone(),
+                    true,
+                    outcome,
+                    policy.steps(),
+                    cov.clone(),
+                )?;
+                Ok(Evaluation {
+                    log_return: r.log_return(),
+                    success: r.success,
+                    measurement: r.measurement,
+                })
+            })
+            .collect()
     }
 
     /// Peaks of the commanded motion of `theta` as the task measures them
