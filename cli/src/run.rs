@@ -14,7 +14,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use psearch_core::files::{CurveFile, RunSummary, SummaryFile};
 use psearch_core::journal::{FILE, Journal, SyncPolicy};
 pub use psearch_core::journal::{Reopened, create_run, holds_results, reopen};
-use psearch_core::{BuildOptions, Error, Learner, LoadedExperiment, Observer, Result, Rollout};
+use psearch_core::{
+    BuildOptions, Error, Learner, LoadedExperiment, Observer, Result, Rollout, RunRecord,
+};
 
 use crate::plot::{Series, learning_curves};
 use crate::stats::spread;
@@ -114,7 +116,7 @@ pub struct CurvePlot {
 }
 
 impl Observer for CurvePlot {
-    fn on_end(&mut self, learner: &Learner, _: Option<&Error>) -> Result<()> {
+    fn on_end(&mut self, learner: &Learner, _: &RunRecord, _: Option<&Error>) -> Result<()> {
         let curve: Vec<_> = learner
             .rollouts()
             .iter()
@@ -144,7 +146,7 @@ impl Observer for Progress {
         self.0.inc(1);
         Ok(())
     }
-    fn on_end(&mut self, _: &Learner, _: Option<&Error>) -> Result<()> {
+    fn on_end(&mut self, _: &Learner, _: &RunRecord, _: Option<&Error>) -> Result<()> {
         self.0.finish_and_clear();
         Ok(())
     }
@@ -154,8 +156,9 @@ impl Observer for Progress {
 /// learner as it is (runs driven from outside, replays).
 pub fn write_folder(dir: &Path, name: &str, learner: &Learner) -> Result<RunSummary> {
     let (_curve, mut summary, mut plot) = folder_observers(dir, name, learner)?;
-    summary.on_end(learner, None)?;
-    plot.on_end(learner, None)?;
+    let record = learner.record();
+    summary.on_end(learner, &record, None)?;
+    plot.on_end(learner, &record, None)?;
     summary
         .written
         .ok_or_else(|| Error::Protocol("no summary was written".into()))

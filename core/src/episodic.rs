@@ -618,8 +618,10 @@ impl Learner {
         while !self.is_done() && result.is_ok() {
             result = self.step_batch(observer).map(drop);
         }
-        let end = observer.on_end(self, result.as_ref().err());
-        result.and(end).map(|_| self.record())
+        // Once: a record re-executes the initial and final means.
+        let record = self.record();
+        let end = observer.on_end(self, &record, result.as_ref().err());
+        result.and(end).map(|_| record)
     }
 
     /// What the run has produced so far.

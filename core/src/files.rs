@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Error, Kinematics, Learner, Observer, Result, Rollout, StopReason};
+use crate::{Error, Kinematics, Learner, Observer, Result, Rollout, RunRecord, StopReason};
 
 /// Writes `contents` to `path` atomically.
 pub fn write_atomic(path: &Path, contents: impl AsRef<[u8]>) -> Result<()> {
@@ -137,9 +137,15 @@ impl RunSummary {
     /// The file's name inside a run's folder.
     pub const FILE: &str = "summary.json";
 
-    /// The summary of `learner` as it is (`error`: what stopped it).
-    pub fn new(name: &str, learner: &Learner, wall_seconds: f64, error: Option<&Error>) -> Self {
-        let record = learner.record();
+    /// The summary of `learner` as it is, from its `record` (`error`: what
+    /// stopped it).
+    pub fn new(
+        name: &str,
+        learner: &Learner,
+        record: &RunRecord,
+        wall_seconds: f64,
+        error: Option<&Error>,
+    ) -> Self {
         RunSummary {
             name: name.to_string(),
             status: if error.is_some() { "failed" } else { "ok" }.into(),
@@ -194,10 +200,16 @@ impl SummaryFile {
 }
 
 impl Observer for SummaryFile {
-    fn on_end(&mut self, learner: &Learner, error: Option<&Error>) -> Result<()> {
+    fn on_end(
+        &mut self,
+        learner: &Learner,
+        record: &RunRecord,
+        error: Option<&Error>,
+    ) -> Result<()> {
         let summary = RunSummary::new(
             &self.name,
             learner,
+            record,
             self.start.elapsed().as_secs_f64(),
             error,
         );

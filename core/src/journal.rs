@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::files::{CurveFile, RunSummary, create_dir, write_atomic};
 use crate::{
     BuildOptions, Error, Experiment, Learner, LoadedExperiment, Observer, Outcome, Proposal,
-    Result, Rewards, Rollout,
+    Result, Rewards, Rollout, RunRecord,
 };
 
 /// The journal's file name inside a run's folder.
@@ -274,7 +274,7 @@ impl Observer for Journal {
             theta: theta.iter().copied().collect(),
         })
     }
-    fn on_end(&mut self, _: &Learner, _: Option<&Error>) -> Result<()> {
+    fn on_end(&mut self, _: &Learner, _: &RunRecord, _: Option<&Error>) -> Result<()> {
         self.sync()
     }
 }

@@ -21,7 +21,7 @@
 
 use nalgebra::DVector;
 
-use crate::{Error, Learner, Result, Rollout};
+use crate::{Error, Learner, Result, Rollout, RunRecord};
 
 /// Hooks of the episodic loop, called in order: every recorded rollout,
 /// every update of the mean (after the rollout that triggered it), and the
@@ -37,8 +37,14 @@ pub trait Observer {
         Ok(())
     }
     /// The loop has returned: finished (`error` is `None`) or stopped by
-    /// `error`. Called once, also after an error of this observer.
-    fn on_end(&mut self, _learner: &Learner, _error: Option<&Error>) -> Result<()> {
+    /// `error`, with what it produced (`record`, computed once for every
+    /// observer). Called once, also after an error of this observer.
+    fn on_end(
+        &mut self,
+        _learner: &Learner,
+        _record: &RunRecord,
+        _error: Option<&Error>,
+    ) -> Result<()> {
         Ok(())
     }
 }
@@ -53,8 +59,13 @@ impl<O: Observer + ?Sized> Observer for &mut O {
     fn on_update(&mut self, after: usize, theta: &DVector<f64>) -> Result<()> {
         (**self).on_update(after, theta)
     }
-    fn on_end(&mut self, learner: &Learner, error: Option<&Error>) -> Result<()> {
-        (**self).on_end(learner, error)
+    fn on_end(
+        &mut self,
+        learner: &Learner,
+        record: &RunRecord,
+        error: Option<&Error>,
+    ) -> Result<()> {
+        (**self).on_end(learner, record, error)
     }
 }
 
@@ -65,8 +76,13 @@ impl<O: Observer + ?Sized> Observer for Box<O> {
     fn on_update(&mut self, after: usize, theta: &DVector<f64>) -> Result<()> {
         (**self).on_update(after, theta)
     }
-    fn on_end(&mut self, learner: &Learner, error: Option<&Error>) -> Result<()> {
-        (**self).on_end(learner, error)
+    fn on_end(
+        &mut self,
+        learner: &Learner,
+        record: &RunRecord,
+        error: Option<&Error>,
+    ) -> Result<()> {
+        (**self).on_end(learner, record, error)
     }
 }
 
@@ -79,10 +95,15 @@ impl<O: Observer> Observer for Vec<O> {
     fn on_update(&mut self, after: usize, theta: &DVector<f64>) -> Result<()> {
         self.iter_mut().try_for_each(|o| o.on_update(after, theta))
     }
-    fn on_end(&mut self, learner: &Learner, error: Option<&Error>) -> Result<()> {
+    fn on_end(
+        &mut self,
+        learner: &Learner,
+        record: &RunRecord,
+        error: Option<&Error>,
+    ) -> Result<()> {
         let mut first = Ok(());
         for o in self.iter_mut() {
-            let r = o.on_end(learner, error);
+            let r = o.on_end(learner, record, error);
             if first.is_ok() {
                 first = r;
             }
@@ -103,10 +124,15 @@ macro_rules! tuple_observer {
                 $(self.$i.on_update(after, theta)?;)+
                 Ok(())
             }
-            fn on_end(&mut self, learner: &Learner, error: Option<&Error>) -> Result<()> {
+            fn on_end(
+        &mut self,
+        learner: &Learner,
+        record: &RunRecord,
+        error: Option<&Error>,
+    ) -> Result<()> {
                 let mut first = Ok(());
                 $(
-                    let r = self.$i.on_end(learner, error);
+                    let r = self.$i.on_end(learner, record, error);
                     if first.is_ok() {
                         first = r;
                     }
