@@ -101,7 +101,9 @@ fn partial() -> impl Strategy<Value = Partial> {
     (2..=6usize, 1..=5usize).prop_flat_map(|(k, j)| {
         let steps = 3 * k + 4;
         (
-            prop::collection::vec(0.0..1.0f64, steps * k),
+            // Strictly positive, so no row of the basis sums to zero (a
+            // shrunk all-zero row made the basis NaN, not a PoWER input).
+            prop::collection::vec(1e-3..1.0f64, steps * k),
             orthonormal(k),
             prop::collection::vec(-12.0..0.0f64, k),
             prop::collection::vec(-3.0..3.0f64, k),
