@@ -634,6 +634,45 @@ fn the_robot_tracks_smooth_motions_and_lags_behind_jerky_ones() {
     assert!((end.cup.x - 0.3).abs() < 1e-3, "ended at {}", end.cup.x);
 }
 
+/// A motion that starts from rest at 8 m/s^2, A (1 - cos wt) with A w^2 = 8
+/// (peaks 1.27 m/s, 8 m/s^2, inside the 1.7 m/s and 12 m/s^2 limits), as
+/// a DMP's start does. The robot stands still at t = 0, and so does the
+/// reference: it follows on the feed-forward alone. (The first-order start
+/// gave the reference a velocity of 8 dt = 0.08 m/s at t = 0; the PD loop's
+/// answer to that, about 8 m/s^2 more, drove the start over the limit.)
+#[test]
+fn a_start_from_rest_at_constant_acceleration_is_tracked_without_a_kick() {
+    let cfg = BallInCupConfig::default();
+    let (dt, w, amp) = (0.01, 2.0 * PI, 8.0 / (4.0 * PI * PI));
+    let mut tr = Trajectory::zeros(100, 2, dt);
+    for j in 0..100 {
+        let t = (j + 1) as f64 * dt;
+        tr.positions[(j, 0)] = amp * (1.0 - (w * t).cos());
+        tr.velocities[(j, 0)] = amp * w * (w * t).sin();
+    }
+    let (_, rec) = sim(&cfg)
+        .simulate_recorded(&tr, BallStart::Hanging)
+        .unwrap();
+    // The first half second (the end, held still at 8 m/s^2, is a jerk).
+    let first: Vec<_> = rec.samples.iter().take_while(|x| x.t < 0.5).collect();
+    let period = cfg.control_period;
+    let mut top_acc: f64 = 0.0;
+    for w in first.windows(3) {
+        let v1 = (w[1].cup - w[0].cup) / period;
+        let v2 = (w[2].cup - w[1].cup) / period;
+        top_acc = top_acc.max(((v2 - v1) / period).norm());
+    }
+    assert!(
+        top_acc < 8.0 * 1.02,
+        "the cup accelerates at {top_acc} m/s^2 in the first 0.5 s (the motion: at most 8)"
+    );
+    let deviation = first
+        .iter()
+        .map(|x| (x.cup - x.commanded).norm())
+        .fold(0.0, f64::max);
+    assert!(deviation < 1e-4, "deviation {deviation} m");
+}
+
 #[test]
 fn bad_parameters_name_the_field() {
     let cases: Vec<(BallInCupConfig, &str)> = vec![

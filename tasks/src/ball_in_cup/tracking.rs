@@ -22,9 +22,18 @@ const ERROR_CAP: f64 = 1e3;
 /// the sample positions): the robot is sent positions; a jerky sample shows
 /// up as large reference accelerations, not as inconsistent velocities.
 ///
-/// Node 0 is the start at t = 0 (reconstructed one sample before the first
-/// one: `p_0 - v_0 dt`); node j + 1 is trajectory sample j at (j + 1) dt.
-/// After the last sample the reference holds still.
+/// Node 0 is the start at t = 0, where the robot stands still: at rest at
+/// `p_0 - v_0 dt / 2` (exact when the acceleration is constant over the
+/// first step, as it is for a DMP leaving rest; the iiwa planner starts the
+/// same way). Node j + 1 is trajectory sample j at (j + 1) dt. After the
+/// last sample the reference holds still.
+///
+/// Why at rest: the first-order start `p_0 - v_0 dt` with the chord
+/// tangent v_0 gave the reference a velocity of a dt at t = 0 while the
+/// robot stood still. The PD loop answered that velocity error with about
+/// 2 zeta omega dt a (= 1.0 a at the defaults) on top of the feed-forward,
+/// doubling the start acceleration: a learned start at 9 m/s^2 ran into the
+/// 12 m/s^2 limit.
 #[derive(Debug, Clone, Copy)]
 pub struct Reference<'a> {
     traj: &'a Trajectory,
@@ -101,13 +110,13 @@ impl<'a> Reference<'a> {
             }
         }
         let v0 = V2::new(traj.velocities[(0, 0)], traj.velocities[(0, 1)]);
-        let start = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]) - v0 * traj.dt;
+        let start = V2::new(traj.positions[(0, 0)], traj.positions[(0, 1)]) - v0 * (traj.dt / 2.0);
         if !start
             .iter()
             .all(|x| x.is_finite() && x.abs() <= START_BOUND)
         {
             return Err(Error::Task(format!(
-                "ball-in-cup: the trajectory starts at ({}, {}) m (first sample minus velocity * dt); \
+                "ball-in-cup: the trajectory starts at ({}, {}) m (first sample minus velocity * dt / 2); \
                  the start must be within {START_BOUND:e} m of the origin",
                 start.x, start.y
             )));
@@ -146,7 +155,8 @@ impl<'a> Reference<'a> {
         if last == 0 {
             V2::zeros()
         } else if j == 0 {
-            (self.node(1) - self.node(0)) / self.dt
+            // At rest: the robot stands still at t = 0.
+            V2::zeros()
         } else if j >= last {
             (self.node(last) - self.node(last - 1)) / self.dt
         } else {
