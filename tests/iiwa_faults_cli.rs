@@ -247,7 +247,8 @@ fn a_dry_run_records_no_rollout() {
     let port = free_tcp_port();
     let out = tmp("dry-run");
     let sim = Sim::start(port, None);
-    let o = run(&out, port, &["--dry-run"]);
+    // Rollout 0 the unexplored initial mean (the shipped config explores it).
+    let o = run(&out, port, &["--dry-run", "--set", "evaluate_initial=true"]);
     drop(sim);
     assert!(o.status.success(), "{}", stderr(&o));
     let said = String::from_utf8_lossy(&o.stdout);

@@ -71,7 +71,7 @@ fn the_shipped_experiments_load_and_build() {
             }
         );
         if virtual_robot {
-            assert_eq!(loaded.experiment.rollouts, 30);
+            assert_eq!(loaded.experiment.rollouts, 100);
         } else {
             // --yes is refused for the real robot, naming the key.
             let ctx = BuildOptions {

@@ -18,16 +18,20 @@ mkdir -p "$OUT"
 # summary.json "status": "faulted"; the seed then restarts its virtual robot
 # (psearch's `end` ended it, as on the real server) and resumes, which redoes
 # the faulted rollout, at most MAX_RESUMES (default 20) times.
+# How often a virtual robot's log says it listens (0 before the log exists).
+listening() {
+  n=$(grep -c 'KST server on' "$1" 2>/dev/null) || true
+  echo "${n:-0}"
+}
 # Starts seed $2's virtual robot on port $1 and prints its pid once it
 # says it listens (at most 10 s).
 sim_up() {
-  before=$(grep -c 'KST server on' "$OUT/sim-$2.log" 2>/dev/null || true)
+  before=$(listening "$OUT/sim-$2.log")
   "$PSEARCH" iiwa-sim --config "$CFG" --listen 127.0.0.1:$1 --camera 127.0.0.1:$(($1 + 1)) \
     > /dev/null 2>> "$OUT/sim-$2.log" &
   pid=$!
   i=0
-  while [ "$(grep -c 'KST server on' "$OUT/sim-$2.log" 2>/dev/null || true)" -le "${before:-0}" ] \
-    && [ $i -lt 100 ]; do
+  while [ "$(listening "$OUT/sim-$2.log")" -le "$before" ] && [ $i -lt 100 ]; do
     sleep 0.1; i=$((i + 1))
   done
   echo $pid

@@ -55,7 +55,16 @@ impl Camera for BallInCupCamera {
 pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
     let task = IiwaTaskConfig::from_experiment(loaded)?;
     let policy = loaded.experiment.build_policy(&loaded.context)?;
-    let camera = BallInCupCamera::new(&BallInCupConfig::default(), task.origin_m, policy.dt())?;
+    // Scored as the shipped Fig. 7 configs score: a ball that hits the rim
+    // is missed there (t_c is "the moment the cup catches or misses the
+    // ball"). With the literal rim-height crossing a near miss bounces off
+    // the rim and reads about -59 mm wherever it hit, a plateau the learner
+    // sat on for 70 rollouts after catching at rollout 3.
+    let physics = BallInCupConfig {
+        score_at_rim_contact: true,
+        ..BallInCupConfig::default()
+    };
+    let camera = BallInCupCamera::new(&physics, task.origin_m, policy.dt())?;
     let mut options = SimOptions::for_task(&task);
     options.camera = Some(Box::new(camera));
     Ok(options)
