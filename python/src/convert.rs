@@ -123,46 +123,58 @@ pub fn py_to_json(v: &Bound<'_, PyAny>, what: &str) -> PyResult<serde_json::Valu
     serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("{what}: {e}")))
 }
 
+/// `v` as a float64 array: as it is when it already is one, else through
+/// `numpy.asarray`; `kind` ("an array", "a 2-D array") names what `what`
+/// should have been when it cannot be converted (a `DimensionError`).
+fn float_array<'py>(
+    v: &Bound<'py, PyAny>,
+    what: &str,
+    kind: &str,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    if let Ok(a) = v.cast::<PyArrayDyn<f64>>() {
+        return Ok(a.clone());
+    }
+    let py = v.py();
+    let np = py.import("numpy")?;
+    let converted = np.call_method1("asarray", (v, "float64")).map_err(|e| {
+        raise(
+            py,
+            "DimensionError",
+            &format!(
+                "{what}: expected {kind} of floats, got {}: {e}",
+                type_name(v)
+            ),
+            None,
+        )
+    })?;
+    Ok(converted.cast_into::<PyArrayDyn<f64>>()?)
+}
+
+/// The `DimensionError` for `what` given an array of the wrong shape.
+fn shape_error(py: Python<'_>, what: &str, expected: &str, shape: &[usize]) -> PyErr {
+    raise(
+        py,
+        "DimensionError",
+        &format!(
+            "{what}: expected {expected}, got an array of shape {}",
+            shape_text(shape)
+        ),
+        None,
+    )
+}
+
 /// A 1-D float64 array of exactly `len` entries from any array-like (a
 /// numpy array of another dtype or a list is converted); a wrong shape is a
 /// `DimensionError` naming `what`, the shape expected and the one given.
 pub fn vector(v: &Bound<'_, PyAny>, len: Option<usize>, what: &str) -> PyResult<Vec<f64>> {
-    let py = v.py();
-    // Fast path: already a float64 array.
-    let arr = match v.cast::<PyArrayDyn<f64>>() {
-        Ok(a) => a.clone(),
-        Err(_) => {
-            let np = py.import("numpy")?;
-            let converted = np.call_method1("asarray", (v, "float64")).map_err(|e| {
-                raise(
-                    py,
-                    "DimensionError",
-                    &format!(
-                        "{what}: expected an array of floats, got {}: {e}",
-                        type_name(v)
-                    ),
-                    None,
-                )
-            })?;
-            converted.cast_into::<PyArrayDyn<f64>>()?
-        }
-    };
+    let arr = float_array(v, what, "an array")?;
     let shape = arr.shape().to_vec();
-    let ok = shape.len() == 1 && len.is_none_or(|n| shape[0] == n);
-    if !ok {
+    if shape.len() != 1 || len.is_some_and(|n| shape[0] != n) {
         let expected = match len {
             Some(n) => format!("shape ({n},)"),
             None => "a 1-D array".into(),
         };
-        return Err(raise(
-            py,
-            "DimensionError",
-            &format!(
-                "{what}: expected {expected}, got an array of shape {}",
-                shape_text(&shape)
-            ),
-            None,
-        ));
+        return Err(shape_error(v.py(), what, &expected, &shape));
     }
     let ro = arr.readonly();
     Ok(match ro.as_slice() {
@@ -174,35 +186,14 @@ pub fn vector(v: &Bound<'_, PyAny>, len: Option<usize>, what: &str) -> PyResult<
 /// A 2-D float64 array (rows x cols) from any array-like, as a matrix;
 /// `cols` fixes the number of columns when given.
 pub fn matrix(v: &Bound<'_, PyAny>, cols: Option<usize>, what: &str) -> PyResult<DMatrix<f64>> {
-    let py = v.py();
-    let np = py.import("numpy")?;
-    let converted = np.call_method1("asarray", (v, "float64")).map_err(|e| {
-        raise(
-            py,
-            "DimensionError",
-            &format!(
-                "{what}: expected a 2-D array of floats, got {}: {e}",
-                type_name(v)
-            ),
-            None,
-        )
-    })?;
-    let arr = converted.cast_into::<PyArrayDyn<f64>>()?;
+    let arr = float_array(v, what, "a 2-D array")?;
     let shape = arr.shape().to_vec();
     if shape.len() != 2 || cols.is_some_and(|c| shape[1] != c) {
         let expected = match cols {
             Some(c) => format!("shape (n, {c})"),
             None => "a 2-D array".into(),
         };
-        return Err(raise(
-            py,
-            "DimensionError",
-            &format!(
-                "{what}: expected {expected}, got an array of shape {}",
-                shape_text(&shape)
-            ),
-            None,
-        ));
+        return Err(shape_error(v.py(), what, &expected, &shape));
     }
     let ro = arr.readonly();
     let a = ro.as_array();
