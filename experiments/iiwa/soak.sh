@@ -48,8 +48,9 @@ rows = [r for r in recs if r.get("kind") == "rollout"]
 faults = {}
 for f in (r for r in recs if r.get("kind") == "fault"):
     faults[f["reason"]] = faults.get(f["reason"], 0) + 1
-jit = [r["measurement"]["servo"]["send_lateness_ms"] for r in rows
-       if isinstance(r.get("measurement", {}).get("servo", {}), dict) and "send_lateness_ms" in r["measurement"]["servo"]]
+# A rollout the gate refused never streamed: it has no servo record.
+servos = [r.get("measurement", {}).get("servo") for r in rows]
+jit = [s["send_lateness_ms"] for s in servos if isinstance(s, dict) and "send_lateness_ms" in s]
 status = {}
 for r in rows:
     s = r.get("measurement", {}).get("status", "?")

@@ -639,7 +639,8 @@ fn the_robot_tracks_smooth_motions_and_lags_behind_jerky_ones() {
 /// a DMP's start does. The robot stands still at t = 0, and so does the
 /// reference: it follows on the feed-forward alone. (The first-order start
 /// gave the reference a velocity of 8 dt = 0.08 m/s at t = 0; the PD loop's
-/// answer to that, about 8 m/s^2 more, drove the start over the limit.)
+/// answer to that drove the executed start to 11.9 m/s^2, next to the
+/// 12 m/s^2 limit.)
 #[test]
 fn a_start_from_rest_at_constant_acceleration_is_tracked_without_a_kick() {
     let cfg = BallInCupConfig::default();
