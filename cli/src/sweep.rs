@@ -315,6 +315,12 @@ impl ConfigResult {
             final_peak_speed: quantile(&speeds, 0.5),
             final_peak_acceleration: quantile(&accels, 0.5),
             final_peak_speed_max: quantile(&speeds, 1.0),
+            final_peak_acceleration_max: quantile(&accels, 1.0),
+            redrawn_rate: {
+                let redrawn: usize = self.runs.iter().map(|(_, r)| r.redrawn_explorations).sum();
+                let rollouts: usize = self.runs.iter().map(|(_, r)| r.returns.len()).sum();
+                redrawn as f64 / rollouts.max(1) as f64
+            },
         }
     }
 
@@ -339,6 +345,11 @@ pub struct KinematicsSummary {
     pub final_peak_acceleration: Option<f64>,
     /// Largest final peak speed of any seed, m/s.
     pub final_peak_speed_max: Option<f64>,
+    /// Largest final peak acceleration of any seed, m/s^2.
+    pub final_peak_acceleration_max: Option<f64>,
+    /// Share of rollouts, over all seeds, whose exploration was drawn
+    /// again to stay within `explore_within_limits`.
+    pub redrawn_rate: f64,
 }
 
 /// Loads and validates every config (building one learner each) before any
@@ -745,8 +756,9 @@ pub const SUCCESS_HEADER: &str =
 /// Columns for tasks that report the robot's limits (ball-in-cup, iiwa):
 /// the share of executed rollouts at the limits over all seeds, and the
 /// peaks of the commanded motion of the initial and (median over seeds)
-/// the final mean.
-pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median,final_peak_speed_max";
+/// the final mean (and its largest over seeds), and the share of rollouts
+/// whose exploration `explore_within_limits` drew again.
+pub const LIMITS_HEADER: &str = "limits_hit_rate,initial_peak_speed,initial_peak_acceleration,final_peak_speed_median,final_peak_acceleration_median,final_peak_speed_max,final_peak_acceleration_max,redrawn_rate";
 
 /// Writes per-config curves, the summary table and the comparison plot
 /// (and for a grid sweep, DIR/grid.svg: success rate or final return
@@ -845,13 +857,15 @@ pub fn write_results(out: &Path, results: &[ConfigResult], manifest: &Manifest) 
             let k = r.kinematics();
             let _ = write!(
                 summary,
-                ",{},{},{},{},{},{}",
+                ",{},{},{},{},{},{},{},{}",
                 num(k.limits_hit_rate),
                 num(k.initial.map(|k| k.peak_speed)),
                 num(k.initial.map(|k| k.peak_acceleration)),
                 num(k.final_peak_speed),
                 num(k.final_peak_acceleration),
-                num(k.final_peak_speed_max)
+                num(k.final_peak_speed_max),
+                num(k.final_peak_acceleration_max),
+                num(Some(k.redrawn_rate))
             );
         }
         summary += "\n";

@@ -273,6 +273,14 @@ pub struct Experiment {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     /// Stop once theta stops moving.
     pub convergence: Option<Convergence>,
+    /// Keep the mean's commanded motion within this share of the robot's
+    /// limits (tasks that model them): see [`crate::LoopSettings`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_within_limits: Option<f64>,
+    /// Explore only within this share of the robot's limits (explorations
+    /// that would use more are drawn again): see [`crate::LoopSettings`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explore_within_limits: Option<f64>,
     /// `[policy]`.
     pub policy: Box<dyn PolicyConfig>,
     /// `[explorer]`.
@@ -492,6 +500,8 @@ impl Experiment {
             evaluate_final: self.evaluate_final,
             stop_after_successes: self.stop_after_successes,
             convergence: self.convergence,
+            mean_within_limits: self.mean_within_limits,
+            explore_within_limits: self.explore_within_limits,
         }
         .validated()
     }

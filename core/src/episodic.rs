@@ -21,6 +21,10 @@ use crate::config::Convergence;
 use crate::traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
 use crate::{Error, Kinematics, Observer, Outcome, Result, Rollout, Trajectory, rollout_rng};
 
+/// Draws of one rollout's exploration under `explore_within_limits`
+/// before the last one is taken whatever it uses.
+const MAX_DRAWS: usize = 100;
+
 /// The loop's own settings (validated once, in [`LoopSettings::validated`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LoopSettings {
@@ -43,6 +47,15 @@ pub struct LoopSettings {
     pub stop_after_successes: Option<usize>,
     /// Stop once theta stops moving.
     pub convergence: Option<Convergence>,
+    /// Keep the mean's commanded motion within this share of the robot's
+    /// limits (tasks that model limits, [`Task::limit_usage`]): an update
+    /// that would go further is shortened along its own direction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_within_limits: Option<f64>,
+    /// Explore only within this share of the robot's limits: an explored
+    /// rollout whose commanded motion would use more is drawn again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explore_within_limits: Option<f64>,
 }
 
 impl LoopSettings {
@@ -57,6 +70,8 @@ impl LoopSettings {
         evaluate_final: false,
         stop_after_successes: None,
         convergence: None,
+        mean_within_limits: None,
+        explore_within_limits: None,
     };
 
     /// Checks every setting (counts at least 1, tolerances positive).
@@ -76,6 +91,12 @@ impl LoopSettings {
         if let Some(c) = self.convergence {
             crate::error::check::positive("convergence.tol", c.tol)?;
             crate::error::check::at_least("convergence.patience", c.patience, 1)?;
+        }
+        if let Some(share) = self.mean_within_limits {
+            crate::error::check::positive("mean_within_limits", share)?;
+        }
+        if let Some(share) = self.explore_within_limits {
+            crate::error::check::positive("explore_within_limits", share)?;
         }
         Ok(self)
     }
@@ -181,6 +202,12 @@ pub struct LoopState {
     /// Every faulted attempt so far, in order (none of them is a rollout).
     #[serde(default)]
     pub faults: Vec<FaultRecord>,
+    /// Updates whose step `mean_within_limits` shortened.
+    #[serde(default)]
+    pub shortened_updates: usize,
+    /// Rollouts whose exploration `explore_within_limits` drew again.
+    #[serde(default)]
+    pub redrawn_explorations: usize,
 }
 
 impl LoopState {
@@ -239,6 +266,27 @@ pub struct Proposal {
     pub theta: DVector<f64>,
     /// Whether exploration was added (false for an evaluation of the mean).
     pub explored: bool,
+    /// Explorations drawn for it: more than 1 when `explore_within_limits`
+    /// drew again (not part of what identifies the proposal: see
+    /// [`Proposal::same_rollout`]).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub draws: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
+}
+
+impl Proposal {
+    /// The same rollout: same index, parameters and exploration flag (how
+    /// many draws it took does not matter to whoever executes it).
+    pub fn same_rollout(&self, other: &Proposal) -> bool {
+        self.index == other.index && self.theta == other.theta && self.explored == other.explored
+    }
 }
 
 /// A run's result, for curves and summaries.
@@ -268,6 +316,12 @@ pub struct RunRecord {
     /// Every faulted attempt (none of them is among `returns`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultRecord>,
+    /// Updates whose step `mean_within_limits` shortened.
+    #[serde(default)]
+    pub shortened_updates: usize,
+    /// Rollouts whose exploration `explore_within_limits` drew again.
+    #[serde(default)]
+    pub redrawn_explorations: usize,
 }
 
 impl RunRecord {
@@ -344,8 +398,10 @@ impl Learner {
             consecutive_successes: 0,
             stopped: None,
             faults: Vec::new(),
+            shortened_updates: 0,
+            redrawn_explorations: 0,
         };
-        Ok(Learner {
+        let mut learner = Learner {
             trajectory: policy.new_trajectory(),
             eps: DVector::zeros(n),
             settings,
@@ -354,7 +410,14 @@ impl Learner {
             updater,
             task,
             state,
-        })
+        };
+        if learner.settings.mean_within_limits.is_some()
+            || learner.settings.explore_within_limits.is_some()
+        {
+            // A task without limits is a config error now, not at the first update.
+            learner.limit_usage(&learner.state.theta.clone())?;
+        }
+        Ok(learner)
     }
 
     /// The loop settings.
@@ -468,7 +531,7 @@ impl Learner {
         observer: &mut dyn Observer,
     ) -> Result<()> {
         let expected = self.propose()?;
-        if proposal != &expected || fault.index != expected.index {
+        if !proposal.same_rollout(&expected) || fault.index != expected.index {
             return Err(Error::Protocol(format!(
                 "a fault of rollout {} with parameters that are not the ones this run proposed for rollout {}",
                 fault.index, expected.index
@@ -537,15 +600,25 @@ impl Learner {
         let explored =
             !((k == 0 && self.settings.evaluate_initial) || (last && self.settings.evaluate_final));
         let mut theta = self.state.theta.clone();
+        let mut draws = 1;
         if explored {
             let mut rng = rollout_rng(self.settings.seed, k);
             self.explorer.sample(&mut rng, &mut self.eps);
+            if let Some(share) = self.settings.explore_within_limits {
+                // Rejection sampling: eps ~ N(0, Sigma) restricted to the
+                // explorations within the limits, from the same stream.
+                while draws < MAX_DRAWS && self.limit_usage(&(&theta + &self.eps))? > share {
+                    self.explorer.sample(&mut rng, &mut self.eps);
+                    draws += 1;
+                }
+            }
             theta += &self.eps;
         }
         Ok(Proposal {
             index: k,
             theta,
             explored,
+            draws,
         })
     }
 
@@ -585,13 +658,13 @@ impl Learner {
                 expected.index, proposal.index
             )));
         }
-        if proposal != expected {
+        if !proposal.same_rollout(&expected) {
             return Err(Error::Protocol(format!(
                 "rollout {}: its parameters are not the ones this run proposed (another config, seed or version?)",
                 proposal.index
             )));
         }
-        self.commit(proposal, outcome, observer)
+        self.commit(expected, outcome, observer)
     }
 
     /// Records a rollout whose parameters were executed before, without
@@ -628,6 +701,7 @@ impl Learner {
             index: k,
             theta,
             explored: explore,
+            draws,
         } = proposal;
         let last = k + 1 == self.settings.rollouts;
         let mut rollout = Rollout::new(
@@ -685,6 +759,7 @@ impl Learner {
             }
         }
         self.state.consecutive_successes = successes;
+        self.state.redrawn_explorations += (draws > 1) as usize;
         let updated = next_theta.is_some();
         if let Some(t) = next_theta {
             let moved = (&t - &self.state.theta).norm();
@@ -712,14 +787,13 @@ impl Learner {
     /// Policy update from the best n, then exploration update from the best
     /// m, both measured from the current mean. Returns theta_{k+1}.
     fn update(&mut self) -> Result<DVector<f64>> {
-        let generation = generation(&self.state.rollouts, self.settings.rollouts_per_update);
-        let reused = self.state.best(self.settings.reuse_policy);
+        let batch = self.settings.rollouts_per_update;
         let theta = self.updater.update(&UpdateContext {
             theta: &self.state.theta,
-            reused: &reused,
+            reused: &self.state.best(self.settings.reuse_policy),
             covariance: self.explorer.covariance(),
             basis: self.policy.basis(),
-            generation: &generation,
+            generation: &generation(&self.state.rollouts, batch),
         })?;
         if theta.len() != self.state.theta.len() {
             return Err(Error::Dimension {
@@ -733,6 +807,8 @@ impl Learner {
                 "the updater produced a non-finite theta[{i}]"
             )));
         }
+        let (theta, shortened) = self.within_limits(theta)?;
+        let generation = generation(&self.state.rollouts, batch);
         let reused = self.state.best(self.settings.reuse_exploration);
         self.explorer.adapt(&AdaptContext {
             theta: &self.state.theta,
@@ -741,7 +817,62 @@ impl Learner {
             next_theta: &theta,
             generation: &generation,
         })?;
+        self.state.shortened_updates += shortened as usize;
         Ok(theta)
+    }
+
+    /// The updater's `next` mean, or its step shortened so that the new
+    /// mean's commanded motion uses at most `mean_within_limits` of the
+    /// robot's limits (at most what the current mean uses, when that is
+    /// more: a mean over the limits may only come back). `true` when it
+    /// was shortened.
+    ///
+    /// The step keeps its direction and only its length changes: theta_k +
+    /// a (theta_{k+1} - theta_k) with the largest a in [0, 1] that stays
+    /// within. For a policy whose trajectory is affine in theta (a DMP),
+    /// each peak of the commanded motion is a maximum of norms of affine
+    /// maps of theta, so the usage is convex along the step, the a that
+    /// stay within form an interval [0, a*], and bisection finds a*.
+    fn within_limits(&mut self, next: DVector<f64>) -> Result<(DVector<f64>, bool)> {
+        let Some(share) = self.settings.mean_within_limits else {
+            return Ok((next, false));
+        };
+        let next_usage = self.limit_usage(&next)?;
+        if next_usage <= share {
+            return Ok((next, false));
+        }
+        let theta = self.state.theta.clone();
+        let bound = share.max(self.limit_usage(&theta)?);
+        if next_usage <= bound {
+            return Ok((next, false));
+        }
+        let step = next - &theta;
+        let (mut within, mut over) = (0.0, 1.0);
+        // 2^-30 of the step: far below any exploration.
+        for _ in 0..30 {
+            let a = 0.5 * (within + over);
+            if self.limit_usage(&(&theta + &step * a))? <= bound {
+                within = a;
+            } else {
+                over = a;
+            }
+        }
+        Ok((theta + step * within, true))
+    }
+
+    /// [`Task::limit_usage`] of the commanded motion of `theta`; an error
+    /// for a task that models no limits (`mean_within_limits` needs one).
+    fn limit_usage(&mut self, theta: &DVector<f64>) -> Result<f64> {
+        self.policy.rollout_into(theta, &mut self.trajectory)?;
+        match self.task.limit_usage(&self.trajectory)? {
+            Some(u) if u.is_finite() => Ok(u),
+            Some(u) => Err(Error::Numerical(format!(
+                "the task's limit usage of a mean is {u}"
+            ))),
+            None => Err(Error::Config(
+                "mean_within_limits and explore_within_limits need a task that models the robot's limits (such as ball-in-cup); this task models none".into(),
+            )),
+        }
     }
 
     /// The `n` best rollouts so far, best first (ties: earlier first).
@@ -789,6 +920,8 @@ impl Learner {
             initial_kinematics: self.kinematics(&self.policy.initial_theta()),
             final_kinematics: self.kinematics(&self.state.theta),
             faults: self.state.faults.clone(),
+            shortened_updates: self.state.shortened_updates,
+            redrawn_explorations: self.state.redrawn_explorations,
         }
     }
 

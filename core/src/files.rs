@@ -134,10 +134,22 @@ pub struct RunSummary {
     /// The same of the final mean.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_kinematics: Option<Kinematics>,
+    /// Rollouts whose exploration was drawn again to stay within
+    /// `explore_within_limits` (absent when none was).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub redrawn_explorations: usize,
+    /// Updates whose step was shortened to keep the mean within
+    /// `mean_within_limits` (absent when none was).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shortened_updates: usize,
     /// The final mean theta.
     pub final_theta: Vec<f64>,
     /// The psearch version that wrote it.
     pub psearch_version: String,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl RunSummary {
@@ -182,6 +194,8 @@ impl RunSummary {
             limits_hit_rate: record.limits_hit_rate(),
             initial_kinematics: record.initial_kinematics,
             final_kinematics: record.final_kinematics,
+            redrawn_explorations: record.redrawn_explorations,
+            shortened_updates: record.shortened_updates,
             final_theta: record.final_theta.iter().copied().collect(),
             psearch_version: env!("CARGO_PKG_VERSION").into(),
         }

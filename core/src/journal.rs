@@ -474,6 +474,7 @@ pub fn replay(
                     index: *index,
                     theta: DVector::from_column_slice(theta),
                     explored: *explored,
+                    draws: 1,
                 };
                 let outcome = match rescore.as_mut() {
                     Some(score) => score(measurement, *index)?,
@@ -505,6 +506,7 @@ pub fn replay(
                     index: *index,
                     theta: DVector::from_column_slice(theta),
                     explored: *explored,
+                    draws: 1,
                 };
                 let fault = FaultRecord {
                     index: *index,

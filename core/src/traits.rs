@@ -133,6 +133,14 @@ pub trait Task: Send {
             "this task cannot score a raw measurement; give per-step rewards instead".into(),
         ))
     }
+    /// How much of the robot's limits the commanded motion of `trajectory`
+    /// uses: the largest ratio of a commanded peak (speed, acceleration, a
+    /// joint's ...) to its limit, 1 at a limit. Computed without executing
+    /// anything; `None` (the default) for a task that models no limits.
+    /// What the loop's `mean_within_limits` keeps the mean under.
+    fn limit_usage(&self, _trajectory: &Trajectory) -> Result<Option<f64>> {
+        Ok(None)
+    }
     /// An independent copy for parallel rollouts; `None` for a task that
     /// cannot be duplicated (a real robot).
     fn try_clone(&self) -> Option<Box<dyn Task>> {

@@ -915,3 +915,44 @@ mod properties {
         }
     }
 }
+
+/// A minimum-jerk move of `d` metres along x in `duration` seconds,
+/// x = d (10 s^3 - 15 s^4 + 6 s^5) with s = t / duration, sampled every
+/// `dt` and then held: at rest with zero acceleration at both ends, peak
+/// speed 15 d / (8 duration) at s = 1/2 and peak acceleration
+/// 10 d / (sqrt(3) duration^2) at s = 1/2 -+ sqrt(3) / 6.
+fn minimum_jerk(d: f64, duration: f64, dt: f64) -> Trajectory {
+    let steps = (duration / dt).round() as usize + 5;
+    let mut tr = Trajectory::zeros(steps, 2, dt);
+    for j in 0..steps {
+        let s = ((j + 1) as f64 * dt / duration).min(1.0);
+        tr.positions[(j, 0)] = d * (10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5));
+        tr.velocities[(j, 0)] = d / duration * 30.0 * s * s * (1.0 - s) * (1.0 - s);
+    }
+    tr
+}
+
+/// The share of the limits a commanded motion uses is its peak speed over
+/// `max_velocity` or its peak acceleration over `max_acceleration`,
+/// whichever is larger (closed forms of a minimum-jerk move; the reference
+/// interpolates the 2 ms samples, hence 1%).
+#[test]
+fn limit_usage_is_the_larger_of_peak_speed_and_acceleration_over_their_limits() {
+    let cfg = BallInCupConfig::default();
+    let task = BallInCup::new(&cfg).unwrap();
+    // (d, duration): speed-bound (1.5 / 1.7 > 4.6 / 12), then
+    // acceleration-bound (9.6 / 12 > 0.94 / 1.7).
+    for (d, duration) in [(0.8, 1.0), (0.15, 0.3)] {
+        let speed = 15.0 * d / (8.0 * duration);
+        let acceleration = 10.0 * d / (3f64.sqrt() * duration * duration);
+        let expected = (speed / cfg.max_velocity).max(acceleration / cfg.max_acceleration);
+        let usage = task
+            .limit_usage(&minimum_jerk(d, duration, 0.002))
+            .unwrap()
+            .unwrap();
+        assert!(
+            (usage - expected).abs() < 0.01 * expected,
+            "d = {d}, duration = {duration}: usage {usage}, expected {expected}"
+        );
+    }
+}

@@ -156,6 +156,15 @@ impl Task for BallInCup {
         ))
     }
 
+    /// The commanded reference's peak speed and acceleration over
+    /// `max_velocity` and `max_acceleration`, whichever is larger (no
+    /// physics is simulated).
+    fn limit_usage(&self, trajectory: &Trajectory) -> Result<Option<f64>> {
+        let c = self.params().config();
+        let (v, a) = tracking::Reference::new(trajectory)?.peaks(c.control_period);
+        Ok(Some((v / c.max_velocity).max(a / c.max_acceleration)))
+    }
+
     fn try_clone(&self) -> Option<Box<dyn Task>> {
         Some(Box::new(self.clone()))
     }

@@ -385,7 +385,6 @@ impl Simulator {
         let mut max_dev = 0.0f64;
         let mut max_dev_t = 0.0;
         let (mut v_lim, mut a_lim) = (0usize, 0usize);
-        let (mut peak_v, mut peak_a) = (0.0f64, 0.0f64);
         let mut now = reference.at(0.0);
         for k in 0..periods {
             let t = k as f64 * period;
@@ -395,8 +394,6 @@ impl Simulator {
                 max_dev = dev;
                 max_dev_t = t;
             }
-            peak_v = peak_v.max(now.v.norm_squared());
-            peak_a = peak_a.max(now.a.norm_squared());
             run.obs.sample(&Sample {
                 t,
                 commanded: now.p,
@@ -441,6 +438,7 @@ impl Simulator {
             taut: matches!(run.ball.mode, Mode::Taut { .. }),
         });
         let caught = self.inside(run.ball.p - run.cup.p);
+        let (peak_v, peak_a) = reference.peaks(period);
         Ok(Summary {
             rim_crossing: run.first_down,
             closest: run.closest,
@@ -453,8 +451,8 @@ impl Simulator {
             max_tracking_deviation_time: max_dev_t,
             velocity_limited_time: v_lim as f64 * period,
             acceleration_limited_time: a_lim as f64 * period,
-            peak_commanded_speed: peak_v.sqrt(),
-            peak_commanded_acceleration: peak_a.sqrt(),
+            peak_commanded_speed: peak_v,
+            peak_commanded_acceleration: peak_a,
             contacts: run.contacts,
             string_snaps: run.snaps,
             max_string_excess: run.max_excess,

@@ -204,6 +204,22 @@ impl<'a> Reference<'a> {
     }
 }
 
+impl Reference<'_> {
+    /// Peak speed and peak acceleration of the reference, m/s and m/s^2,
+    /// sampled every `period` from t = 0 (the instants the tracking loop
+    /// reads it at; it holds still after the end).
+    pub fn peaks(&self, period: f64) -> (f64, f64) {
+        let periods = (self.duration() / period).ceil() as usize;
+        let (mut v, mut a) = (0.0f64, 0.0f64);
+        for k in 0..=periods {
+            let now = self.at(k as f64 * period);
+            v = v.max(now.v.norm_squared());
+            a = a.max(now.a.norm_squared());
+        }
+        (v.sqrt(), a.sqrt())
+    }
+}
+
 /// `e` scaled down to norm `cap` if longer (without overflowing for huge e).
 #[inline]
 fn saturate(e: V2, cap: f64) -> V2 {
