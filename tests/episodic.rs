@@ -8,7 +8,7 @@ use psearch::run::{RunOptions, run_experiment};
 use psearch::{
     BuildOptions, Error, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory,
 };
-use psearch_test_support::{experiment, temp_dir};
+use psearch_test_support::{experiment, temp_dir, toy_experiment};
 use serde::{Deserialize, Serialize};
 
 /// Scores like the benchmark (return = mean closeness to zero) until
@@ -41,21 +41,9 @@ impl Task for FlakyConfig {
 }
 
 fn config(bad_at: usize, value: &str) -> String {
-    format!(
-        r#"
-rollouts = 30
-[policy]
-type = "ijspeert"
-[explorer]
-type = "eigen-lambda"
-beta_0 = 2000.0
-[updater]
-type = "power"
-[task]
-type = "test-flaky"
-bad_at = {bad_at}
-value = {value}
-"#
+    toy_experiment(
+        "rollouts = 30",
+        &format!("type = \"test-flaky\"\nbad_at = {bad_at}\nvalue = {value}"),
     )
 }
 

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use psearch::run::{RunOptions, run_experiment};
 use psearch::{BuildOptions, Experiment, Outcome, Result, Rewards, Task, TaskConfig, Trajectory};
-use psearch_test_support::{fig3, stderr, temp_dir};
+use psearch_test_support::{fig3, stderr, temp_dir, toy_experiment};
 use serde::{Deserialize, Serialize};
 
 fn psearch(args: &[&str]) -> Output {
@@ -197,19 +197,7 @@ impl Task for Measured {
 
 #[test]
 fn rescore_recomputes_rewards_from_measurements_without_executing() {
-    let config = r#"
-rollouts = 25
-[policy]
-type = "ijspeert"
-[explorer]
-type = "eigen-lambda"
-beta_0 = 2000.0
-[updater]
-type = "power"
-[task]
-type = "test-measured"
-alpha = 1.0
-"#;
+    let config = &toy_experiment("rollouts = 25", "type = \"test-measured\"\nalpha = 1.0");
     let dir = tmp("rescore-run");
     let l = Experiment::parse(config, &[], BuildOptions::default()).unwrap();
     let learner = l.experiment.build(&l.context).unwrap();

@@ -11,7 +11,7 @@ use psearch::{
     BuildContext, BuildOptions, Error, Experiment, Learner, Outcome, Result, Rewards, Task,
     TaskConfig, Trajectory,
 };
-use psearch_test_support::{read, temp_dir};
+use psearch_test_support::{read, temp_dir, toy_experiment};
 use serde::{Deserialize, Serialize};
 
 /// Scores like the benchmark (closeness to zero); the first attempt at each
@@ -65,23 +65,12 @@ impl Task for FaultyConfig {
 }
 
 fn config(fault_at: &[usize], marks: &Path, extra: &str) -> String {
-    format!(
-        r#"
-rollouts = 30
-{extra}
-[policy]
-type = "ijspeert"
-[explorer]
-type = "eigen-lambda"
-beta_0 = 2000.0
-[updater]
-type = "power"
-[task]
-type = "test-faulty"
-fault_at = {fault_at:?}
-marks = "{}"
-"#,
-        marks.display()
+    toy_experiment(
+        &format!("rollouts = 30\n{extra}"),
+        &format!(
+            "type = \"test-faulty\"\nfault_at = {fault_at:?}\nmarks = \"{}\"",
+            marks.display()
+        ),
     )
 }
 

@@ -9,6 +9,7 @@ use psearch::{
     BuildContext, BuildOptions, Error, Experiment, Learner, Outcome, Result, Rewards, Task,
     TaskConfig, Trajectory,
 };
+use psearch_test_support::toy_experiment;
 use serde::{Deserialize, Serialize};
 
 /// Rewards closeness to `target` at every sample; the robot's limit is
@@ -51,23 +52,9 @@ impl Task for ReachConfig {
 /// pulled towards y = 2 while its limit is |y| <= `bound`.
 fn learner(bound: f64, settings: &str) -> Learner {
     psearch::link_components();
-    let text = format!(
-        r#"
-rollouts = 60
-evaluate_initial = false
-{settings}
-[policy]
-type = "ijspeert"
-[explorer]
-type = "eigen-lambda"
-beta_0 = 2000.0
-[updater]
-type = "power"
-[task]
-type = "test-bounded-reach"
-target = 2.0
-bound = {bound}
-"#
+    let text = toy_experiment(
+        &format!("rollouts = 60\nevaluate_initial = false\n{settings}"),
+        &format!("type = \"test-bounded-reach\"\ntarget = 2.0\nbound = {bound}"),
     );
     let loaded = Experiment::parse(&text, &[], BuildOptions::default()).unwrap();
     loaded.experiment.build(&loaded.context).unwrap()

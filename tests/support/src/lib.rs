@@ -45,6 +45,25 @@ pub fn fig3(name: &str) -> String {
         .into_owned()
 }
 
+/// A small experiment for a test's own task: `top` (the loop's keys), a
+/// default Ijspeert primitive, eigen-Lambda at beta_0 = 2000 and PoWER,
+/// then `[task]` with the lines of `task`.
+pub fn toy_experiment(top: &str, task: &str) -> String {
+    format!(
+        "{top}
+[policy]
+type = \"ijspeert\"
+[explorer]
+type = \"eigen-lambda\"
+beta_0 = 2000.0
+[updater]
+type = \"power\"
+[task]
+{task}
+"
+    )
+}
+
 /// `<system temp>/psearch-<suite>-<pid>-<name>`, removed if it exists (and
 /// not created): one fresh output folder per test and test process.
 pub fn temp_dir(suite: &str, name: &str) -> PathBuf {
