@@ -14,6 +14,11 @@
 //! `... --example iiwa_design_demo -- --pump CONFIG [T_S] [A_MAX] [V_MAX] [L_M] [Q2 B]`:
 //! the swing-up alone by energy pumping (see [`pump_path`]).
 //!
+//! `... -- --check CONFIG A1 .. A7 [SCALE]`: the gate's peaks per joint for
+//! CONFIG's initial mean at another nominal posture (see [`check_mode`]).
+//! `DESIGN_A1_DEG=90` turns the searched posture so that x is tangential
+//! to A1.
+//!
 //! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_design_demo -- CONFIG OUT.csv [T_S] [SEED] [ITERS] [Q2_DEG B_DEG] [V_SHARE ACC] [AMP0_M] [TARGET_D_MM] [KNOT_S] [PUMP_A PUMP_V]`
 //!
 //! CONFIG gives the tool offset and the task's other keys; the nominal
@@ -286,12 +291,72 @@ fn pump_mode(args: &[String]) {
     );
 }
 
+/// `--check CONFIG A1 .. A7 [SCALE]`: the gate's peaks (speed share and
+/// acceleration of every joint) for CONFIG's initial mean, weights scaled by
+/// SCALE, at the nominal posture A1..A7 (deg), the path's start on its tool
+/// point, and its d in the simulation on the commanded path.
+fn check_mode(args: &[String]) {
+    let config = std::path::Path::new(&args[2]);
+    let deg: [f64; 7] = std::array::from_fn(|i| arg(args, 3 + i, 0.0));
+    let scale: f64 = arg(args, 10, 1.0);
+    let loaded = psearch_core::Experiment::load(config, &[]).expect("config");
+    let policy = loaded
+        .experiment
+        .build_policy(&loaded.context)
+        .expect("policy");
+    let tr = policy
+        .rollout(&(policy.initial_theta() * scale))
+        .expect("rollout");
+    let text = std::fs::read_to_string(config).expect("config");
+    let table: toml::Table = toml::from_str(&text).expect("toml");
+    let mut task: IiwaTaskConfig = {
+        let mut t = table["task"].as_table().unwrap().clone();
+        t.remove("type");
+        toml::Value::Table(t).try_into().expect("task")
+    };
+    // The config's workspace box stays (it describes the cell).
+    let workspace = (task.safety.workspace_min_m, task.safety.workspace_max_m);
+    task.safety = Default::default();
+    (task.safety.workspace_min_m, task.safety.workspace_max_m) = workspace;
+    task.safety.acceleration_limit_rad_s2 = 1e3;
+    task.safety.velocity_fraction = 1.0;
+    let relaxed = IiwaSettings::new(&task, &BuildOptions::default()).expect("valid");
+    let mut geometry = relaxed.geometry().clone();
+    geometry.nominal = joints_from_deg(&deg);
+    let tool = geometry.chain.tool(&geometry.nominal);
+    let (x0, z0) = (tr.positions[(0, 0)], tr.positions[(0, 1)]);
+    geometry.origin = tool.translation.vector - Vector3::new(x0, 0.0, z0);
+    geometry.orientation = tool.rotation;
+    let sim = BallInCup::new(&BallInCupConfig::default()).expect("default config is valid");
+    let m = sim.evaluate(&tr).expect("simulates");
+    match plan(&tr, &geometry, relaxed.limits(), relaxed.period())
+        .and_then(|p| check(&p, &geometry.chain, relaxed.limits()))
+    {
+        Ok(r) => println!(
+            "posture {deg:?} scale {scale}: tool at {:.3?} m, origin_m {:.4?}, d {:.1} mm; \
+             speed shares {:.2?}, accelerations {:.1?} rad/s^2",
+            tool.translation.vector.as_slice(),
+            geometry.origin.as_slice(),
+            m.d_mm,
+            r.peak_velocity_share,
+            r.peak_acceleration_rad_s2
+        ),
+        Err(e) => println!("posture {deg:?}: {e}"),
+    }
+}
+
 fn main() {
     // Keep the policy crate's typetag registrations linked.
     std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
+    // And the explorer and updater ones, for --check's Experiment::load.
+    std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+    std::hint::black_box(psearch_updaters::Power::new as fn(_) -> _);
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--pump") {
         return pump_mode(&args);
+    }
+    if args.get(1).map(String::as_str) == Some("--check") {
+        return check_mode(&args);
     }
     let config = args
         .get(1)
@@ -314,15 +379,26 @@ fn main() {
         toml::Value::Table(t).try_into().expect("task")
     };
     task.address = "127.0.0.1:30001".into();
+    // The gate's defaults, in the config's workspace box (it describes the cell).
+    let workspace = (task.safety.workspace_min_m, task.safety.workspace_max_m);
     task.safety = Default::default();
+    (task.safety.workspace_min_m, task.safety.workspace_max_m) = workspace;
     let defaults = IiwaSettings::new(&task, &BuildOptions::default()).expect("valid");
     task.safety.acceleration_limit_rad_s2 = 1e3;
     task.safety.velocity_fraction = 1.0;
     let relaxed = IiwaSettings::new(&task, &BuildOptions::default()).expect("valid");
     let mut geometry = relaxed.geometry().clone();
-    geometry.nominal = joints_from_deg(&[0.0, q2, 0.0, -b, 0.0, -(q2 + b), 0.0]);
-    let tool = geometry.chain.tool(&geometry.nominal).translation.vector;
-    geometry.origin = Vector3::new(tool.x, 0.0, tool.z);
+    // DESIGN_A1_DEG = 90 turns the arm so that the swing's x is tangential
+    // to A1 (made by A1 on the arm's reach) instead of along the arm.
+    let a1: f64 = std::env::var("DESIGN_A1_DEG")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    geometry.nominal = joints_from_deg(&[a1, q2, 0.0, -b, 0.0, -(q2 + b), 0.0]);
+    let tool_pose = geometry.chain.tool(&geometry.nominal);
+    let tool = tool_pose.translation.vector;
+    geometry.origin = tool;
+    geometry.orientation = tool_pose.rotation;
 
     let sim = BallInCup::new(&BallInCupConfig::default()).expect("default config is valid");
     let spline = Spline {
@@ -414,8 +490,9 @@ fn main() {
         }
     );
     println!(
-        "origin_m = [{:.4}, 0.0, {:.4}]",
+        "origin_m = [{:.4}, {:.4}, {:.4}]",
         tool.x - OFFSET[0],
+        tool.y,
         tool.z - OFFSET[1]
     );
     let mut csv = String::from("t,x,z\n");
