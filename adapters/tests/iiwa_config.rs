@@ -129,6 +129,74 @@ fn the_shipped_initial_policies_pass_the_safety_gate() {
     }
 }
 
+/// The task's limit usage is the gate's verdict on speeds and
+/// accelerations as a number: at most 1 exactly for the plans the gate
+/// passes, +inf for the ones it refuses (the virtual config's initial mean
+/// with its weights scaled up until the gate refuses them).
+#[test]
+fn limit_usage_is_at_most_one_exactly_when_the_gate_passes_the_plan() {
+    use psearch_core::Task;
+    link();
+    let f = experiments().join("ball-in-cup-virtual.toml");
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    let ctx = BuildOptions {
+        base_dir: experiments(),
+        ..Default::default()
+    };
+    let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
+    let policy = policy
+        .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT))
+        .unwrap();
+    let task = IiwaTask::from_config(
+        &task_table(&f),
+        &experiments(),
+        false,
+        true,
+        Box::new(ScriptedOperator::default()),
+    )
+    .unwrap();
+    let (mut passed, mut refused) = (0, 0);
+    for scale in [0.5, 1.0, 1.03, 1.06, 1.1, 1.15, 1.25] {
+        let traj = policy.rollout(&(policy.initial_theta() * scale)).unwrap();
+        let usage = task.limit_usage(&traj).unwrap().unwrap();
+        match task.plan(&traj) {
+            Ok(_) => {
+                assert!(usage > 0.0 && usage <= 1.0, "scale {scale}: {usage}");
+                passed += 1;
+            }
+            Err(r) => {
+                assert_eq!(usage, f64::INFINITY, "scale {scale}: {r}");
+                refused += 1;
+            }
+        }
+    }
+    assert!(
+        passed >= 2 && refused >= 1,
+        "{passed} passed, {refused} refused"
+    );
+
+    // And it is the gate's own threshold: with both allowed shares scaled
+    // by c, the initial mean's plan passes for c just above its usage and
+    // is refused just below.
+    let traj = policy.rollout(&policy.initial_theta()).unwrap();
+    let usage = task.limit_usage(&traj).unwrap().unwrap();
+    assert!(usage < 0.99, "{usage}");
+    for (c, passes) in [(usage * 1.001, true), (usage * 0.999, false)] {
+        let mut cfg = task_table(&f);
+        cfg.safety.velocity_fraction *= c;
+        cfg.safety.acceleration_fraction *= c;
+        let tight = IiwaTask::from_config(
+            &cfg,
+            &experiments(),
+            false,
+            true,
+            Box::new(ScriptedOperator::default()),
+        )
+        .unwrap();
+        assert_eq!(tight.plan(&traj).is_ok(), passes, "c = {c} (usage {usage})");
+    }
+}
+
 struct Stub(usize);
 
 impl PolicyRepresentation for Stub {

@@ -865,7 +865,8 @@ impl Learner {
     fn limit_usage(&mut self, theta: &DVector<f64>) -> Result<f64> {
         self.policy.rollout_into(theta, &mut self.trajectory)?;
         match self.task.limit_usage(&self.trajectory)? {
-            Some(u) if u.is_finite() => Ok(u),
+            // +inf: a motion the task refuses outright.
+            Some(u) if !u.is_nan() => Ok(u),
             Some(u) => Err(Error::Numerical(format!(
                 "the task's limit usage of a mean is {u}"
             ))),

@@ -136,8 +136,9 @@ pub trait Task: Send {
     /// How much of the robot's limits the commanded motion of `trajectory`
     /// uses: the largest ratio of a commanded peak (speed, acceleration, a
     /// joint's ...) to its limit, 1 at a limit. Computed without executing
-    /// anything; `None` (the default) for a task that models no limits.
-    /// What the loop's `mean_within_limits` keeps the mean under.
+    /// anything; +inf for a motion the task would refuse outright; `None`
+    /// (the default) for a task that models no limits. What the loop's
+    /// `explore_within_limits` and `mean_within_limits` keep in check.
     fn limit_usage(&self, _trajectory: &Trajectory) -> Result<Option<f64>> {
         Ok(None)
     }

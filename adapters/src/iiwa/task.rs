@@ -596,6 +596,19 @@ impl Task for IiwaTask {
         };
         self.run_rollout(traj, &at).or_else(|Ended(result)| result)
     }
+
+    /// What the safety gate allows, used: the largest of each joint's peak
+    /// speed over its allowed speed and its peak acceleration over the
+    /// allowed acceleration, from the plan alone (nothing connects). A plan
+    /// the gate refuses uses +inf (whatever the reason: over a speed, out
+    /// of reach, outside the workspace), so `explore_within_limits` draws
+    /// again instead of spending a rollout on a refusal.
+    fn limit_usage(&self, traj: &Trajectory) -> psearch_core::Result<Option<f64>> {
+        Ok(Some(match self.plan(traj) {
+            Ok((_, report)) => report.limit_usage(self.settings.limits()),
+            Err(_) => f64::INFINITY,
+        }))
+    }
 }
 
 /// The policy must move in two dimensions: x and z of the tool (m).

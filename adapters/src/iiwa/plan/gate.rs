@@ -241,6 +241,24 @@ pub struct PlanReport {
     pub ik_ms: f64,
 }
 
+impl PlanReport {
+    /// The share of what `limits` allow that the plan uses: the largest of
+    /// each joint's peak speed over its allowed speed and its peak
+    /// acceleration over the allowed acceleration (at most 1 for a plan
+    /// the gate passed).
+    pub fn limit_usage(&self, limits: &SafetyLimits) -> f64 {
+        let vmax = limits.max_velocity();
+        let amax = limits.max_acceleration();
+        let vlim = velocity_limits();
+        (0..DOF)
+            .map(|j| {
+                let v = self.peak_velocity_share[j] * vlim[j] / vmax[j];
+                v.max(self.peak_acceleration_rad_s2[j] / amax)
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
 fn in_box(p: &Vector3<f64>, lo: &Vector3<f64>, hi: &Vector3<f64>) -> bool {
     (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i])
 }
