@@ -185,6 +185,15 @@ impl Scorer<'_> {
     }
 }
 
+/// CONFIG's `[task]` table as the iiwa task's config.
+fn task_config(config: impl AsRef<std::path::Path>) -> IiwaTaskConfig {
+    let text = std::fs::read_to_string(config).expect("config");
+    let table: toml::Table = toml::from_str(&text).expect("toml");
+    let mut t = table["task"].as_table().unwrap().clone();
+    t.remove("type");
+    toml::Value::Table(t).try_into().expect("task")
+}
+
 fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> T {
     args.get(i).and_then(|s| s.parse().ok()).unwrap_or(default)
 }
@@ -241,13 +250,7 @@ fn pump_mode(args: &[String]) {
     let v_max: f64 = arg(args, 5, 0.4);
     let length: f64 = arg(args, 6, 0.34);
     let (q2, b): (f64, f64) = (arg(args, 7, -10.0), arg(args, 8, 90.0));
-    let text = std::fs::read_to_string(config).expect("config");
-    let table: toml::Table = toml::from_str(&text).expect("toml");
-    let mut task: IiwaTaskConfig = {
-        let mut t = table["task"].as_table().unwrap().clone();
-        t.remove("type");
-        toml::Value::Table(t).try_into().expect("task")
-    };
+    let mut task = task_config(config);
     task.address = "127.0.0.1:30001".into();
     task.safety = Default::default();
     task.safety.acceleration_limit_rad_s2 = 1e3;
@@ -307,13 +310,7 @@ fn check_mode(args: &[String]) {
     let tr = policy
         .rollout(&(policy.initial_theta() * scale))
         .expect("rollout");
-    let text = std::fs::read_to_string(config).expect("config");
-    let table: toml::Table = toml::from_str(&text).expect("toml");
-    let mut task: IiwaTaskConfig = {
-        let mut t = table["task"].as_table().unwrap().clone();
-        t.remove("type");
-        toml::Value::Table(t).try_into().expect("task")
-    };
+    let mut task = task_config(config);
     // The config's workspace box stays (it describes the cell).
     let workspace = (task.safety.workspace_min_m, task.safety.workspace_max_m);
     task.safety = Default::default();
@@ -371,13 +368,7 @@ fn main() {
     let v_target: f64 = arg(&args, 8, 0.42);
     let a_target: f64 = arg(&args, 9, 4.2);
 
-    let text = std::fs::read_to_string(&config).expect("config");
-    let table: toml::Table = toml::from_str(&text).expect("toml");
-    let mut task: IiwaTaskConfig = {
-        let mut t = table["task"].as_table().unwrap().clone();
-        t.remove("type");
-        toml::Value::Table(t).try_into().expect("task")
-    };
+    let mut task = task_config(&config);
     task.address = "127.0.0.1:30001".into();
     // The gate's defaults, in the config's workspace box (it describes the cell).
     let workspace = (task.safety.workspace_min_m, task.safety.workspace_max_m);

@@ -89,30 +89,40 @@ fn the_shipped_experiments_load_and_build() {
     }
 }
 
+/// The policy of a shipped iiwa config.
+fn shipped_policy(path: &Path) -> Box<dyn PolicyRepresentation> {
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let ctx = BuildOptions {
+        base_dir: experiments(),
+        ..Default::default()
+    };
+    let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
+    policy
+        .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT))
+        .unwrap()
+}
+
+/// The task of `cfg` as a dry run (nothing connects).
+fn dry_run_task(cfg: &IiwaTaskConfig) -> IiwaTask {
+    IiwaTask::from_config(
+        cfg,
+        &experiments(),
+        false,
+        true,
+        Box::new(ScriptedOperator::default()),
+    )
+    .unwrap()
+}
+
 #[test]
 fn the_shipped_initial_policies_pass_the_safety_gate() {
     link();
     for f in shipped() {
-        let table: toml::Table = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
-        let ctx = BuildOptions {
-            base_dir: experiments(),
-            ..Default::default()
-        };
-        let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
-        let policy = policy
-            .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT))
-            .unwrap();
+        let policy = shipped_policy(&f);
         assert_eq!((policy.dims(), policy.steps()), (2, 350));
         let mut cfg = task_table(&f);
         cfg.address = "127.0.0.1:1".into();
-        let task = IiwaTask::from_config(
-            &cfg,
-            &experiments(),
-            false,
-            true,
-            Box::new(ScriptedOperator::default()),
-        )
-        .unwrap();
+        let task = dry_run_task(&cfg);
         let traj = policy.rollout(&policy.initial_theta()).unwrap();
         let (plan, report) = task
             .plan(&traj)
@@ -138,23 +148,8 @@ fn limit_usage_is_at_most_one_exactly_when_the_gate_passes_the_plan() {
     use psearch_core::Task;
     link();
     let f = experiments().join("ball-in-cup-virtual.toml");
-    let table: toml::Table = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
-    let ctx = BuildOptions {
-        base_dir: experiments(),
-        ..Default::default()
-    };
-    let policy: Box<dyn PolicyConfig> = table["policy"].clone().try_into().unwrap();
-    let policy = policy
-        .build(&BuildContext::new(&ctx, &LoopSettings::DEFAULT))
-        .unwrap();
-    let task = IiwaTask::from_config(
-        &task_table(&f),
-        &experiments(),
-        false,
-        true,
-        Box::new(ScriptedOperator::default()),
-    )
-    .unwrap();
+    let policy = shipped_policy(&f);
+    let task = dry_run_task(&task_table(&f));
     let (mut passed, mut refused) = (0, 0);
     for scale in [0.5, 1.0, 1.03, 1.06, 1.1, 1.15, 1.25] {
         let traj = policy.rollout(&(policy.initial_theta() * scale)).unwrap();
@@ -185,14 +180,7 @@ fn limit_usage_is_at_most_one_exactly_when_the_gate_passes_the_plan() {
         let mut cfg = task_table(&f);
         cfg.safety.velocity_fraction *= c;
         cfg.safety.acceleration_fraction *= c;
-        let tight = IiwaTask::from_config(
-            &cfg,
-            &experiments(),
-            false,
-            true,
-            Box::new(ScriptedOperator::default()),
-        )
-        .unwrap();
+        let tight = dry_run_task(&cfg);
         assert_eq!(tight.plan(&traj).is_ok(), passes, "c = {c} (usage {usage})");
     }
 }
