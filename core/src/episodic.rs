@@ -147,6 +147,67 @@ fn execute_on_clones(
         .collect()
 }
 
+/// [`Task::limit_usage`] of the commanded motion of `theta` (rolled out
+/// into `trajectory`); an error for a task that models no limits
+/// (`mean_within_limits` and `explore_within_limits` need one).
+fn limit_usage(
+    policy: &dyn PolicyRepresentation,
+    task: &dyn Task,
+    trajectory: &mut Trajectory,
+    theta: &DVector<f64>,
+) -> Result<f64> {
+    policy.rollout_into(theta, trajectory)?;
+    match task.limit_usage(trajectory)? {
+        // +inf: a motion the task refuses outright.
+        Some(u) if !u.is_nan() => Ok(u),
+        Some(u) => Err(Error::Numerical(format!(
+            "the task's limit usage of a commanded motion is {u}"
+        ))),
+        None => Err(Error::Config(
+            "mean_within_limits and explore_within_limits need a task that models the robot's limits (such as ball-in-cup or iiwa); this task models none".into(),
+        )),
+    }
+}
+
+/// The updater's `next` mean, or its step from `theta` shortened so that
+/// the new mean's `usage` is at most `share` (at most the current mean's,
+/// when that is more: a mean over the limits may only come back). `true`
+/// when it was shortened.
+///
+/// The step keeps its direction and only its length changes: theta_k +
+/// a (theta_{k+1} - theta_k) with the largest a in [0, 1] that stays
+/// within. For a policy whose trajectory is affine in theta (a DMP), each
+/// peak of the commanded motion is a maximum of norms of affine maps of
+/// theta, so the usage is convex along the step, the a that stay within
+/// form an interval [0, a*], and bisection finds a*.
+fn within_limits(
+    share: f64,
+    theta: &DVector<f64>,
+    next: DVector<f64>,
+    usage: &mut dyn FnMut(&DVector<f64>) -> Result<f64>,
+) -> Result<(DVector<f64>, bool)> {
+    let next_usage = usage(&next)?;
+    if next_usage <= share {
+        return Ok((next, false));
+    }
+    let bound = share.max(usage(theta)?);
+    if next_usage <= bound {
+        return Ok((next, false));
+    }
+    let step = next - theta;
+    let (mut within, mut over) = (0.0, 1.0);
+    // 2^-30 of the step: far below any exploration.
+    for _ in 0..30 {
+        let a = 0.5 * (within + over);
+        if usage(&(theta + &step * a))? <= bound {
+            within = a;
+        } else {
+            over = a;
+        }
+    }
+    Ok((theta + step * within, true))
+}
+
 /// The batch just finished (the last `batch` rollouts, all sampled from
 /// the current mean), best return first, ties earlier first (a stable sort
 /// of the batch in index order, as the loop's ranking).
@@ -787,13 +848,14 @@ impl Learner {
     /// Policy update from the best n, then exploration update from the best
     /// m, both measured from the current mean. Returns theta_{k+1}.
     fn update(&mut self) -> Result<DVector<f64>> {
-        let batch = self.settings.rollouts_per_update;
+        let generation = generation(&self.state.rollouts, self.settings.rollouts_per_update);
+        let reused = self.state.best(self.settings.reuse_policy);
         let theta = self.updater.update(&UpdateContext {
             theta: &self.state.theta,
-            reused: &self.state.best(self.settings.reuse_policy),
+            reused: &reused,
             covariance: self.explorer.covariance(),
             basis: self.policy.basis(),
-            generation: &generation(&self.state.rollouts, batch),
+            generation: &generation,
         })?;
         if theta.len() != self.state.theta.len() {
             return Err(Error::Dimension {
@@ -807,8 +869,17 @@ impl Learner {
                 "the updater produced a non-finite theta[{i}]"
             )));
         }
-        let (theta, shortened) = self.within_limits(theta)?;
-        let generation = generation(&self.state.rollouts, batch);
+        let (theta, shortened) = match self.settings.mean_within_limits {
+            Some(share) => within_limits(share, &self.state.theta, theta, &mut |t| {
+                limit_usage(
+                    self.policy.as_ref(),
+                    self.task.as_ref(),
+                    &mut self.trajectory,
+                    t,
+                )
+            })?,
+            None => (theta, false),
+        };
         let reused = self.state.best(self.settings.reuse_exploration);
         self.explorer.adapt(&AdaptContext {
             theta: &self.state.theta,
@@ -821,59 +892,14 @@ impl Learner {
         Ok(theta)
     }
 
-    /// The updater's `next` mean, or its step shortened so that the new
-    /// mean's commanded motion uses at most `mean_within_limits` of the
-    /// robot's limits (at most what the current mean uses, when that is
-    /// more: a mean over the limits may only come back). `true` when it
-    /// was shortened.
-    ///
-    /// The step keeps its direction and only its length changes: theta_k +
-    /// a (theta_{k+1} - theta_k) with the largest a in [0, 1] that stays
-    /// within. For a policy whose trajectory is affine in theta (a DMP),
-    /// each peak of the commanded motion is a maximum of norms of affine
-    /// maps of theta, so the usage is convex along the step, the a that
-    /// stay within form an interval [0, a*], and bisection finds a*.
-    fn within_limits(&mut self, next: DVector<f64>) -> Result<(DVector<f64>, bool)> {
-        let Some(share) = self.settings.mean_within_limits else {
-            return Ok((next, false));
-        };
-        let next_usage = self.limit_usage(&next)?;
-        if next_usage <= share {
-            return Ok((next, false));
-        }
-        let theta = self.state.theta.clone();
-        let bound = share.max(self.limit_usage(&theta)?);
-        if next_usage <= bound {
-            return Ok((next, false));
-        }
-        let step = next - &theta;
-        let (mut within, mut over) = (0.0, 1.0);
-        // 2^-30 of the step: far below any exploration.
-        for _ in 0..30 {
-            let a = 0.5 * (within + over);
-            if self.limit_usage(&(&theta + &step * a))? <= bound {
-                within = a;
-            } else {
-                over = a;
-            }
-        }
-        Ok((theta + step * within, true))
-    }
-
-    /// [`Task::limit_usage`] of the commanded motion of `theta`; an error
-    /// for a task that models no limits (`mean_within_limits` needs one).
+    /// [`Task::limit_usage`] of the commanded motion of `theta`.
     fn limit_usage(&mut self, theta: &DVector<f64>) -> Result<f64> {
-        self.policy.rollout_into(theta, &mut self.trajectory)?;
-        match self.task.limit_usage(&self.trajectory)? {
-            // +inf: a motion the task refuses outright.
-            Some(u) if !u.is_nan() => Ok(u),
-            Some(u) => Err(Error::Numerical(format!(
-                "the task's limit usage of a mean is {u}"
-            ))),
-            None => Err(Error::Config(
-                "mean_within_limits and explore_within_limits need a task that models the robot's limits (such as ball-in-cup); this task models none".into(),
-            )),
-        }
+        limit_usage(
+            self.policy.as_ref(),
+            self.task.as_ref(),
+            &mut self.trajectory,
+            theta,
+        )
     }
 
     /// The `n` best rollouts so far, best first (ties: earlier first).

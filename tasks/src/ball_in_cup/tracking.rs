@@ -202,9 +202,7 @@ impl<'a> Reference<'a> {
             a: (p0 * a00 + m0 * a10 + p1 * a01 + m1 * a11) * (inv * inv),
         }
     }
-}
 
-impl Reference<'_> {
     /// Peak speed and peak acceleration of the reference, m/s and m/s^2,
     /// sampled every `period` from t = 0 (the instants the tracking loop
     /// reads it at; it holds still after the end).

@@ -247,12 +247,10 @@ impl PlanReport {
     /// acceleration over the allowed acceleration (at most 1 for a plan
     /// the gate passed).
     pub fn limit_usage(&self, limits: &SafetyLimits) -> f64 {
-        let vmax = limits.max_velocity();
         let amax = limits.max_acceleration();
-        let vlim = velocity_limits();
         (0..DOF)
             .map(|j| {
-                let v = self.peak_velocity_share[j] * vlim[j] / vmax[j];
+                let v = self.peak_velocity_share[j] / limits.velocity_fraction();
                 v.max(self.peak_acceleration_rad_s2[j] / amax)
             })
             .fold(0.0, f64::max)
