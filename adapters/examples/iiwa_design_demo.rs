@@ -19,14 +19,27 @@
 //! `DESIGN_A1_DEG=90` turns the searched posture so that x is tangential
 //! to A1.
 //!
+//! More environment variables of the search:
+//! - `DESIGN_CUP_CAPS=V,A`: cap the cup's own peak speed (m/s) and
+//!   acceleration (m/s^2) instead of the joints' (no IK): what the physics
+//!   alone needs, whatever the arm.
+//! - `DESIGN_VIRTUAL_ARM=1`: simulate the ball on the cup path the virtual
+//!   arm executes (KST's saturating step behind the 40 ms lag, see
+//!   [`executed`]), scored at rim contact as the virtual camera scores
+//!   (`DESIGN_RIM_CONTACT=0`: at the literal rim crossing).
+//! - `DESIGN_INIT=FILE`: start from the control points a search wrote
+//!   (`OUT.csv.params`, written next to every OUT.csv).
+//! - `DESIGN_ROBUST=0.97,1,1.03`: score the path scaled by each factor and
+//!   average (a swing that still catches a little weaker or stronger).
+//!
 //! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_design_demo -- CONFIG OUT.csv [T_S] [SEED] [ITERS] [Q2_DEG B_DEG] [V_SHARE ACC] [AMP0_M] [TARGET_D_MM] [KNOT_S] [PUMP_A PUMP_V]`
 //!
 //! CONFIG gives the tool offset and the task's other keys; the nominal
 //! posture searched at is [0, Q2, 0, -B, 0, -(Q2 + B), 0] deg (the cup
 //! upright), the path's (0, 0) at its tool point.
-use psearch_adapters::iiwa::kinematics::joints_from_deg;
-use psearch_adapters::iiwa::plan::{Geometry, check, plan};
-use psearch_adapters::iiwa::{IiwaSettings, IiwaTaskConfig};
+use psearch_adapters::iiwa::kinematics::{joints_from_deg, velocity_limits};
+use psearch_adapters::iiwa::plan::{Geometry, JointPlan, check, plan};
+use psearch_adapters::iiwa::{ExecutedMotion, IiwaSettings, IiwaTaskConfig, ServoStep};
 use psearch_core::nalgebra::Vector3;
 use psearch_core::{BuildOptions, Trajectory};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
@@ -125,10 +138,39 @@ struct Scorer<'a> {
     acc: f64,
     /// The miss aimed at (mm, signed): 0 looks for a catch.
     target_d: f64,
+    /// `DESIGN_CUP_CAPS`: cap the cup's own peak speed (m/s) and
+    /// acceleration (m/s^2) instead of the joints' (no IK: the bound of
+    /// the physics alone, whatever the arm).
+    cup_caps: Option<(f64, f64)>,
+    /// `DESIGN_VIRTUAL_ARM=1`: the ball is simulated on the cup path the
+    /// virtual arm executes ([`executed`]), scored as the virtual camera
+    /// scores (a hit on the rim is a miss), not on the commanded path.
+    virtual_arm: bool,
+    /// The scales of [`Scorer::score`] (empty: the path itself).
+    robust: Vec<f64>,
 }
 
 impl Scorer<'_> {
+    /// [`Scorer::score_one`] averaged over the path scaled by each of
+    /// `robust` (`DESIGN_ROBUST=0.97,1,1.03`: a swing that still catches
+    /// when it is a little weaker or stronger, a wider target for the
+    /// learner), reported at the middle scale.
     fn score(&self, params: &[f64]) -> Scored {
+        if self.robust.is_empty() {
+            return self.score_one(params);
+        }
+        let scored: Vec<Scored> = self
+            .robust
+            .iter()
+            .map(|c| self.score_one(&params.iter().map(|p| p * c).collect::<Vec<_>>()))
+            .collect();
+        let f = scored.iter().map(|s| s.f).sum::<f64>() / scored.len() as f64;
+        let mut middle = scored.into_iter().nth(self.robust.len() / 2).unwrap();
+        middle.f = f;
+        middle
+    }
+
+    fn score_one(&self, params: &[f64]) -> Scored {
         let bad = Scored {
             f: f64::NEG_INFINITY,
             rise: f64::NAN,
@@ -138,7 +180,19 @@ impl Scorer<'_> {
             acc: f64::NAN,
         };
         let tr = self.spline.trajectory(params);
-        let Ok((m, rec)) = self.task.record(&tr) else {
+        let simulated = if self.virtual_arm {
+            let s = self.relaxed;
+            let Some(path) = plan(&tr, self.geometry, s.limits(), s.period())
+                .ok()
+                .and_then(|p| executed(&p, self.geometry, DT))
+            else {
+                return bad;
+            };
+            path
+        } else {
+            tr.clone()
+        };
+        let Ok((m, rec)) = self.task.record(&simulated) else {
             return bad;
         };
         // How high the ball rose above the cup (m): the swing-up, which
@@ -148,20 +202,29 @@ impl Scorer<'_> {
             .iter()
             .map(|s| s.ball[1] - s.cup[1])
             .fold(f64::NEG_INFINITY, f64::max);
-        let s = self.relaxed;
-        let Ok(r) = plan(&tr, self.geometry, s.limits(), s.period())
-            .and_then(|p| check(&p, &self.geometry.chain, s.limits()))
-        else {
-            return bad;
+        let (v_share, acc, over_v, over_a) = if let Some((v_cap, a_cap)) = self.cup_caps {
+            let (v, a) = cup_peaks(&tr);
+            (v, a, (v / v_cap - 1.0).max(0.0), (a / a_cap - 1.0).max(0.0))
+        } else {
+            let s = self.relaxed;
+            let Ok(r) = plan(&tr, self.geometry, s.limits(), s.period())
+                .and_then(|p| check(&p, &self.geometry.chain, s.limits()))
+            else {
+                return bad;
+            };
+            let v_share = r.peak_velocity_share.iter().cloned().fold(0.0, f64::max);
+            let acc = r
+                .peak_acceleration_rad_s2
+                .iter()
+                .cloned()
+                .fold(0.0, f64::max);
+            (
+                v_share,
+                acc,
+                (v_share / self.v_share - 1.0).max(0.0),
+                (acc / self.acc - 1.0).max(0.0),
+            )
         };
-        let v_share = r.peak_velocity_share.iter().cloned().fold(0.0, f64::max);
-        let acc = r
-            .peak_acceleration_rad_s2
-            .iter()
-            .cloned()
-            .fold(0.0, f64::max);
-        let over_v = (v_share / self.v_share - 1.0).max(0.0);
-        let over_a = (acc / self.acc - 1.0).max(0.0);
         let size: f64 = params.iter().map(|p| p * p).sum::<f64>();
         let mut f = -0.001 * (m.d_mm - self.target_d).abs().min(2000.0).powi(2)
             - 1000.0 * (over_v + over_a)
@@ -183,6 +246,55 @@ impl Scorer<'_> {
             acc,
         }
     }
+}
+
+/// The cup path the virtual arm executes for `plan` and the virtual
+/// camera simulates (`psearch iiwa-sim`'s defaults): each servo sample is
+/// the target for one period of 1 ms cycles of KST's saturating step behind
+/// the servo's 40 ms lag, capped at the velocity limits; forward kinematics
+/// to the cup, sampled as the camera samples.
+fn executed(plan: &JointPlan, geometry: &Geometry, dt: f64) -> Option<Trajectory> {
+    let (tau, step, vmax) = (0.04, ServoStep::KST, velocity_limits());
+    let cycles = (plan.period / step.cycle_s).round() as usize;
+    let a = 1.0 - (-step.cycle_s / tau).exp();
+    let mut q = plan.joints[0];
+    let mut motion = ExecutedMotion {
+        episode: None,
+        times_s: vec![],
+        joints: vec![],
+        cup_m: vec![],
+    };
+    for (k, target) in plan.joints.iter().enumerate() {
+        motion.times_s.push(k as f64 * plan.period);
+        motion.joints.push(q);
+        motion
+            .cup_m
+            .push(geometry.chain.tool(&q).translation.vector);
+        for _ in 0..cycles {
+            for i in 0..q.len() {
+                let lim = vmax[i] * step.cycle_s;
+                q[i] += (a * step.step(target[i] - q[i])).clamp(-lim, lim);
+            }
+        }
+    }
+    motion.to_trajectory(geometry.origin, dt)
+}
+
+/// The cup path's peak speed (m/s) and acceleration (m/s^2, finite
+/// differences of the velocities, from rest).
+fn cup_peaks(tr: &Trajectory) -> (f64, f64) {
+    let (mut cup_v, mut cup_a) = (0.0f64, 0.0f64);
+    for j in 0..tr.steps() {
+        let v = tr.velocities.row(j);
+        cup_v = cup_v.max(v.norm());
+        let dv = if j > 0 {
+            (v - tr.velocities.row(j - 1)).norm()
+        } else {
+            v.norm()
+        };
+        cup_a = cup_a.max(dv / DT);
+    }
+    (cup_v, cup_a)
 }
 
 /// CONFIG's `[task]` table as the iiwa task's config.
@@ -297,7 +409,8 @@ fn pump_mode(args: &[String]) {
 /// `--check CONFIG A1 .. A7 [SCALE]`: the gate's peaks (speed share and
 /// acceleration of every joint) for CONFIG's initial mean, weights scaled by
 /// SCALE, at the nominal posture A1..A7 (deg), the path's start on its tool
-/// point, and its d in the simulation on the commanded path.
+/// point, and its d in the simulation on the commanded path; then those
+/// weights as a config's `weights` line.
 fn check_mode(args: &[String]) {
     let config = std::path::Path::new(&args[2]);
     let deg: [f64; 7] = std::array::from_fn(|i| arg(args, 3 + i, 0.0));
@@ -307,9 +420,8 @@ fn check_mode(args: &[String]) {
         .experiment
         .build_policy(&loaded.context)
         .expect("policy");
-    let tr = policy
-        .rollout(&(policy.initial_theta() * scale))
-        .expect("rollout");
+    let theta = policy.initial_theta() * scale;
+    let tr = policy.rollout(&theta).expect("rollout");
     let mut task = task_config(config);
     // The config's workspace box stays (it describes the cell).
     let workspace = (task.safety.workspace_min_m, task.safety.workspace_max_m);
@@ -340,6 +452,9 @@ fn check_mode(args: &[String]) {
         ),
         Err(e) => println!("posture {deg:?}: {e}"),
     }
+    // The weights checked, for a config's `weights` key.
+    let weights: Vec<String> = theta.iter().map(|w| format!("{w:.6}")).collect();
+    println!("weights = [{}]", weights.join(", "));
 }
 
 fn main() {
@@ -391,7 +506,15 @@ fn main() {
     geometry.origin = tool;
     geometry.orientation = tool_pose.rotation;
 
-    let sim = BallInCup::new(&BallInCupConfig::default()).expect("default config is valid");
+    let virtual_arm = std::env::var("DESIGN_VIRTUAL_ARM").is_ok_and(|v| v == "1");
+    let sim = BallInCup::new(&BallInCupConfig {
+        // DESIGN_RIM_CONTACT=0: the literal rim-height crossing instead
+        // (no plateau at the rim for the search).
+        score_at_rim_contact: virtual_arm
+            && std::env::var("DESIGN_RIM_CONTACT").map_or(true, |v| v != "0"),
+        ..BallInCupConfig::default()
+    })
+    .expect("default config is valid");
     let spline = Spline {
         t: t_s,
         n: ((t_s / arg(&args, 12, 0.27)).round() as usize) + 3,
@@ -404,6 +527,16 @@ fn main() {
         v_share: v_target,
         acc: a_target,
         target_d: arg(&args, 11, 0.0),
+        virtual_arm,
+        robust: std::env::var("DESIGN_ROBUST").map_or(vec![], |v| {
+            v.split(',')
+                .map(|x| x.parse().expect("DESIGN_ROBUST: scales"))
+                .collect()
+        }),
+        cup_caps: std::env::var("DESIGN_CUP_CAPS").ok().map(|v| {
+            let caps: Vec<f64> = v.split(',').map(|x| x.parse().expect("V,A")).collect();
+            (caps[0], caps[1])
+        }),
     };
     let inner = spline.inner();
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
@@ -435,6 +568,17 @@ fn main() {
             *x = pumped.positions[(j, 0)];
         }
     }
+    // DESIGN_INIT=FILE: start from the control points an earlier search
+    // wrote (OUT.csv.params), e.g. a path found under DESIGN_CUP_CAPS.
+    if let Ok(file) = std::env::var("DESIGN_INIT") {
+        let text = std::fs::read_to_string(&file).expect("DESIGN_INIT file");
+        let init: Vec<f64> = text
+            .split_whitespace()
+            .map(|x| x.parse().expect("a number"))
+            .collect();
+        assert_eq!(init.len(), best.len(), "DESIGN_INIT: the same T and KNOT_S");
+        best = init;
+    }
     let mut sb = scorer.score(&best);
     let mut sigma = 0.02;
     for it in 0..iters {
@@ -457,14 +601,7 @@ fn main() {
     }
     // The gate at its defaults, on the found path itself.
     let tr = spline.trajectory(&best);
-    let (mut cup_v, mut cup_a) = (0.0f64, 0.0f64);
-    for j in 0..tr.steps() {
-        let v = tr.velocities.row(j);
-        cup_v = cup_v.max(v.norm());
-        if j > 0 {
-            cup_a = cup_a.max((v - tr.velocities.row(j - 1)).norm() / DT);
-        }
-    }
+    let (cup_v, cup_a) = cup_peaks(&tr);
     println!("cup: peak speed {cup_v:.3} m/s, peak acceleration {cup_a:.2} m/s^2");
     let verdict = plan(&tr, &geometry, defaults.limits(), defaults.period())
         .and_then(|p| check(&p, &geometry.chain, defaults.limits()));
@@ -498,5 +635,7 @@ fn main() {
         ));
     }
     std::fs::write(&out, csv).expect("write the demo");
+    let params: Vec<String> = best.iter().map(|x| format!("{x:.9}")).collect();
+    std::fs::write(format!("{out}.params"), params.join(" ")).expect("write the params");
     eprintln!("wrote {out}");
 }

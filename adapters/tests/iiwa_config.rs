@@ -49,7 +49,14 @@ fn the_shipped_experiments_load_and_build() {
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
-    assert_eq!(names, ["ball-in-cup-virtual.toml", "ball-in-cup.toml"]);
+    assert_eq!(
+        names,
+        [
+            "ball-in-cup-virtual-default-gate.toml",
+            "ball-in-cup-virtual.toml",
+            "ball-in-cup.toml"
+        ]
+    );
     for f in &files {
         let loaded = Experiment::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         let virtual_robot = f.to_string_lossy().contains("virtual");
@@ -119,7 +126,14 @@ fn the_shipped_initial_policies_pass_the_safety_gate() {
     link();
     for f in shipped() {
         let policy = shipped_policy(&f);
-        assert_eq!((policy.dims(), policy.steps()), (2, 350));
+        // The default-gate swing takes 5 s, the others the paper's 3.5 s.
+        let motion_s = if f.to_string_lossy().contains("default-gate") {
+            5.0
+        } else {
+            3.5
+        };
+        assert_eq!(policy.dims(), 2);
+        assert_eq!(policy.steps(), (motion_s * 100.0) as usize);
         let mut cfg = task_table(&f);
         cfg.address = "127.0.0.1:1".into();
         let task = dry_run_task(&cfg);
@@ -135,7 +149,46 @@ fn the_shipped_initial_policies_pass_the_safety_gate() {
             (plan.joints[0] - nominal).amax()
         );
         assert!(report.peak_velocity_share.iter().all(|&s| s <= 0.85));
-        assert!((report.motion_s - 3.5).abs() < 1e-9);
+        assert!((report.motion_s - motion_s).abs() < 1e-9);
+    }
+}
+
+/// The default-gate virtual config keeps the gate at its defaults, and its
+/// initial mean and the stronger means that catch through the virtual arm
+/// (x 1.05 and x 1.07 of it: the measured x 1.02 / x 1.04 of the learned
+/// weights, which it scales by 0.97) pass it with the shares of the
+/// allowance the config's comments give.
+#[test]
+fn the_default_gate_config_passes_the_gates_defaults_with_room_to_learn() {
+    use psearch_core::Task;
+    link();
+    let f = experiments().join("ball-in-cup-virtual-default-gate.toml");
+    let cfg = task_table(&f);
+    let defaults = psearch_adapters::iiwa::config::SafetyConfig::default();
+    let s = &cfg.safety;
+    assert_eq!(
+        (
+            s.velocity_fraction,
+            s.acceleration_limit_rad_s2,
+            s.acceleration_fraction
+        ),
+        (
+            defaults.velocity_fraction,
+            defaults.acceleration_limit_rad_s2,
+            defaults.acceleration_fraction
+        )
+    );
+    let policy = shipped_policy(&f);
+    let task = dry_run_task(&cfg);
+    let usage = |scale: f64| {
+        let traj = policy.rollout(&(policy.initial_theta() * scale)).unwrap();
+        task.limit_usage(&traj).unwrap().unwrap()
+    };
+    let start = usage(1.0);
+    assert!(start > 0.85 && start <= 0.9, "{start}");
+    for scale in [1.02 / 0.97, 1.04 / 0.97] {
+        let u = usage(scale);
+        assert!(u > start && u <= 0.95, "x {scale}: {u}");
     }
 }
 

@@ -5,6 +5,8 @@
 # rollouts recorded, the faults (redone by resume) and the closest miss.
 #
 #   experiments/iiwa/seeds.sh CONFIG [SEEDS] [ROLLOUTS] [JOBS] [OUT] [PSEARCH] [--set KEY=VALUE]...
+#
+# FIRST_SEED=K runs seeds K .. K + SEEDS - 1 (default 0), e.g. to add seeds to an OUT.
 set -eu
 CFG=$1
 SEEDS=${2:-10}
@@ -61,23 +63,25 @@ one() {
   done
 }
 start=$(date +%s)
-seed=0
-while [ $seed -lt "$SEEDS" ]; do
+FIRST=${FIRST_SEED:-0}
+seed=$FIRST
+LAST=$((FIRST + SEEDS))
+while [ $seed -lt "$LAST" ]; do
   n=0
-  while [ $n -lt "$JOBS" ] && [ $seed -lt "$SEEDS" ]; do
+  while [ $n -lt "$JOBS" ] && [ $seed -lt "$LAST" ]; do
     one $seed "$@" &
     seed=$((seed + 1)); n=$((n + 1))
   done
   wait
 done
 echo "wall time: $(( $(date +%s) - start )) s"
-python3 - "$OUT" "$SEEDS" <<'PY'
+python3 - "$OUT" "$FIRST" "$LAST" <<'PY'
 import json, os, sys
-out, seeds = sys.argv[1], int(sys.argv[2])
+out, first, last = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 caught = 0
 print("| seed | first catch (rollout) | rollouts | refused | faults (by reason) | best d (mm) | status |")
 print("| --- | --- | --- | --- | --- | --- | --- |")
-for s in range(seeds):
+for s in range(first, last):
     path = os.path.join(out, f"seed-{s}", "journal.jsonl")
     recs = [json.loads(l) for l in open(path)] if os.path.exists(path) else []
     rows = [r for r in recs if r.get("kind") == "rollout"]
@@ -96,5 +100,5 @@ for s in range(seeds):
     why = ", ".join(f"{k} {v}" for k, v in sorted(by.items())) or "0"
     best = f"{min(ds):.1f}" if ds else "-"
     print(f"| {s} | {'-' if first is None else first} | {len(rows)} | {refused} | {why} | {best} | {status} |")
-print(f"caught in {caught} of {seeds} seeds")
+print(f"caught in {caught} of {last - first} seeds")
 PY
