@@ -77,11 +77,11 @@ done
 echo "wall time: $(( $(date +%s) - start )) s"
 python3 - "$OUT" "$FIRST" "$LAST" <<'PY'
 import json, os, sys
-out, first, last = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+out, lo, hi = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 caught = 0
 print("| seed | first catch (rollout) | rollouts | refused | faults (by reason) | best d (mm) | status |")
 print("| --- | --- | --- | --- | --- | --- | --- |")
-for s in range(first, last):
+for s in range(lo, hi):
     path = os.path.join(out, f"seed-{s}", "journal.jsonl")
     recs = [json.loads(l) for l in open(path)] if os.path.exists(path) else []
     rows = [r for r in recs if r.get("kind") == "rollout"]
@@ -100,5 +100,5 @@ for s in range(first, last):
     why = ", ".join(f"{k} {v}" for k, v in sorted(by.items())) or "0"
     best = f"{min(ds):.1f}" if ds else "-"
     print(f"| {s} | {'-' if first is None else first} | {len(rows)} | {refused} | {why} | {best} | {status} |")
-print(f"caught in {caught} of {last - first} seeds")
+print(f"caught in {caught} of {hi - lo} seeds")
 PY
