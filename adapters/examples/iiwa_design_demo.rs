@@ -605,8 +605,14 @@ fn main() {
     println!("cup: peak speed {cup_v:.3} m/s, peak acceleration {cup_a:.2} m/s^2");
     let verdict = plan(&tr, &geometry, defaults.limits(), defaults.period())
         .and_then(|p| check(&p, &geometry.chain, defaults.limits()));
+    // Under DESIGN_CUP_CAPS the searched peaks are the cup's.
+    let (v_unit, a_unit) = if scorer.cup_caps.is_some() {
+        ("cup speed (m/s)", "m/s^2")
+    } else {
+        ("v share", "rad/s^2")
+    };
     println!(
-        "T {t_s} s posture q2 {q2} b {b} seed {seed}: rise {:.3} m, d {:.2} mm caught {} peak v share {:.3} peak acc {:.3} rad/s^2; default gate: {}",
+        "T {t_s} s posture q2 {q2} b {b} seed {seed}: rise {:.3} m, d {:.2} mm caught {} peak {v_unit} {:.3} peak acc {:.3} {a_unit}; default gate: {}",
         sb.rise,
         sb.d_mm,
         sb.caught,
