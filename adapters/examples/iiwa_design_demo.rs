@@ -37,9 +37,9 @@
 //! CONFIG gives the tool offset and the task's other keys; the nominal
 //! posture searched at is [0, Q2, 0, -B, 0, -(Q2 + B), 0] deg (the cup
 //! upright), the path's (0, 0) at its tool point.
-use psearch_adapters::iiwa::kinematics::{joints_from_deg, velocity_limits};
+use psearch_adapters::iiwa::kinematics::joints_from_deg;
 use psearch_adapters::iiwa::plan::{Geometry, JointPlan, check, plan};
-use psearch_adapters::iiwa::{ExecutedMotion, IiwaSettings, IiwaTaskConfig, ServoStep};
+use psearch_adapters::iiwa::{ExecutedMotion, IiwaSettings, IiwaTaskConfig, ServoStep, SimOptions};
 use psearch_core::nalgebra::Vector3;
 use psearch_core::{BuildOptions, Trajectory};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
@@ -146,6 +146,8 @@ struct Scorer<'a> {
     /// virtual arm executes ([`executed`]), scored as the virtual camera
     /// scores (a hit on the rim is a miss), not on the commanded path.
     virtual_arm: bool,
+    /// The virtual servo's lag (s): `psearch iiwa-sim`'s default.
+    servo_lag_s: f64,
     /// The scales of [`Scorer::score`] (empty: the path itself).
     robust: Vec<f64>,
 }
@@ -184,7 +186,7 @@ impl Scorer<'_> {
             let s = self.relaxed;
             let Some(path) = plan(&tr, self.geometry, s.limits(), s.period())
                 .ok()
-                .and_then(|p| executed(&p, self.geometry, DT))
+                .and_then(|p| executed(&p, self.geometry, DT, self.servo_lag_s))
             else {
                 return bad;
             };
@@ -250,13 +252,12 @@ impl Scorer<'_> {
 
 /// The cup path the virtual arm executes for `plan` and the virtual
 /// camera simulates (`psearch iiwa-sim`'s defaults): each servo sample is
-/// the target for one period of 1 ms cycles of KST's saturating step behind
-/// the servo's 40 ms lag, capped at the velocity limits; forward kinematics
-/// to the cup, sampled as the camera samples.
-fn executed(plan: &JointPlan, geometry: &Geometry, dt: f64) -> Option<Trajectory> {
-    let (tau, step, vmax) = (0.04, ServoStep::KST, velocity_limits());
+/// the target for one period of the server's cycles ([`ServoStep::follow`]
+/// behind the servo lag `tau`, s); forward kinematics to the cup, sampled
+/// as the camera samples.
+fn executed(plan: &JointPlan, geometry: &Geometry, dt: f64, tau: f64) -> Option<Trajectory> {
+    let step = ServoStep::KST;
     let cycles = (plan.period / step.cycle_s).round() as usize;
-    let a = 1.0 - (-step.cycle_s / tau).exp();
     let mut q = plan.joints[0];
     let mut motion = ExecutedMotion {
         episode: None,
@@ -270,12 +271,7 @@ fn executed(plan: &JointPlan, geometry: &Geometry, dt: f64) -> Option<Trajectory
         motion
             .cup_m
             .push(geometry.chain.tool(&q).translation.vector);
-        for _ in 0..cycles {
-            for i in 0..q.len() {
-                let lim = vmax[i] * step.cycle_s;
-                q[i] += (a * step.step(target[i] - q[i])).clamp(-lim, lim);
-            }
-        }
+        step.follow(&mut q, target, cycles, step.cycle_s, tau);
     }
     motion.to_trajectory(geometry.origin, dt)
 }
@@ -528,6 +524,7 @@ fn main() {
         acc: a_target,
         target_d: arg(&args, 11, 0.0),
         virtual_arm,
+        servo_lag_s: SimOptions::default().servo_time_constant_s,
         robust: std::env::var("DESIGN_ROBUST").map_or(vec![], |v| {
             v.split(',')
                 .map(|x| x.parse().expect("DESIGN_ROBUST: scales"))
@@ -535,7 +532,10 @@ fn main() {
         }),
         cup_caps: std::env::var("DESIGN_CUP_CAPS").ok().map(|v| {
             let caps: Vec<f64> = v.split(',').map(|x| x.parse().expect("V,A")).collect();
-            (caps[0], caps[1])
+            let [v_cap, a_cap] = caps[..] else {
+                panic!("DESIGN_CUP_CAPS: two numbers V,A, got {v:?}")
+            };
+            (v_cap, a_cap)
         }),
     };
     let inner = spline.inner();

@@ -38,6 +38,21 @@ impl ServoStep {
     pub fn step(&self, e: f64) -> f64 {
         e.signum() * self.max_rad * (1.0 - (-(e / self.width_rad).powi(2)).exp())
     }
+
+    /// `n` server cycles of `h` s each, moving `q` towards `target`: every
+    /// cycle each joint moves by its step behind a first-order lag of `tau`
+    /// s, capped at its velocity limit. This is how the virtual arm follows
+    /// a servo target; it is public so that offline tools move the same way.
+    pub fn follow(&self, q: &mut Joints, target: &Joints, n: usize, h: f64, tau: f64) {
+        let vmax = velocity_limits();
+        let a = 1.0 - (-h / tau).exp();
+        for _ in 0..n {
+            for i in 0..DOF {
+                let dest = self.step(target[i] - q[i]);
+                q[i] += (a * dest).clamp(-vmax[i] * h, vmax[i] * h);
+            }
+        }
+    }
 }
 
 /// How the virtual arm follows a servo target.
@@ -112,14 +127,7 @@ impl Robot {
                 // of equal length, so the result does not depend on how
                 // often the sim is asked).
                 let n = (dt / sat.cycle_s).ceil().max(1.0) as usize;
-                let h = dt / n as f64;
-                let a = 1.0 - (-h / tau).exp();
-                for _ in 0..n {
-                    for i in 0..DOF {
-                        let dest = sat.step(s.target[i] - self.q[i]);
-                        self.q[i] += (a * dest).clamp(-vmax[i] * h, vmax[i] * h);
-                    }
-                }
+                sat.follow(&mut self.q, &s.target, n, dt / n as f64, tau);
             }
         }
     }
