@@ -256,24 +256,8 @@ impl Scorer<'_> {
 /// behind the servo lag `tau`, s); forward kinematics to the cup, sampled
 /// as the camera samples.
 fn executed(plan: &JointPlan, geometry: &Geometry, dt: f64, tau: f64) -> Option<Trajectory> {
-    let step = ServoStep::KST;
-    let cycles = (plan.period / step.cycle_s).round() as usize;
-    let mut q = plan.joints[0];
-    let mut motion = ExecutedMotion {
-        episode: None,
-        times_s: vec![],
-        joints: vec![],
-        cup_m: vec![],
-    };
-    for (k, target) in plan.joints.iter().enumerate() {
-        motion.times_s.push(k as f64 * plan.period);
-        motion.joints.push(q);
-        motion
-            .cup_m
-            .push(geometry.chain.tool(&q).translation.vector);
-        step.follow(&mut q, target, cycles, step.cycle_s, tau);
-    }
-    motion.to_trajectory(geometry.origin, dt)
+    ExecutedMotion::followed(plan, &geometry.chain, &ServoStep::KST, tau)
+        .to_trajectory(geometry.origin, dt)
 }
 
 /// The cup path's peak speed (m/s) and acceleration (m/s^2, finite

@@ -7,8 +7,9 @@ use std::sync::atomic::Ordering;
 
 use nalgebra::Vector3;
 
-use super::{Servo, Shared, lock};
-use crate::iiwa::kinematics::Joints;
+use super::{Servo, ServoStep, Shared, lock};
+use crate::iiwa::kinematics::{Chain, Joints};
+use crate::iiwa::plan::JointPlan;
 use crate::iiwa::reward::{Announcement, Measurement};
 
 /// Where the virtual camera listens for episode announcements by default.
@@ -29,6 +30,30 @@ pub struct ExecutedMotion {
 }
 
 impl ExecutedMotion {
+    /// The motion the virtual arm makes following `plan` from its first
+    /// target, computed offline (no server, no real time): every servo
+    /// period, `step`'s cycles behind the lag `tau` (s) towards the next
+    /// target ([`ServoStep::follow`], what the virtual arm's servo runs),
+    /// the cup by `chain`'s forward kinematics.
+    pub fn followed(plan: &JointPlan, chain: &Chain, step: &ServoStep, tau: f64) -> ExecutedMotion {
+        let cycles = (plan.period / step.cycle_s).round().max(1.0) as usize;
+        let h = plan.period / cycles as f64;
+        let mut q = plan.joints.first().copied().unwrap_or_default();
+        let mut motion = ExecutedMotion {
+            episode: None,
+            times_s: Vec::with_capacity(plan.joints.len()),
+            joints: Vec::with_capacity(plan.joints.len()),
+            cup_m: Vec::with_capacity(plan.joints.len()),
+        };
+        for (k, target) in plan.joints.iter().enumerate() {
+            motion.times_s.push(k as f64 * plan.period);
+            motion.joints.push(q);
+            motion.cup_m.push(chain.tool(&q).translation.vector);
+            step.follow(&mut q, target, cycles, h, tau);
+        }
+        motion
+    }
+
     /// The cup position at `t` (s), linearly interpolated, clamped to the ends.
     pub fn cup_at(&self, t: f64) -> Option<Vector3<f64>> {
         let n = self.times_s.len();

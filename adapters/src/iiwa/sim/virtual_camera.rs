@@ -50,9 +50,9 @@ impl Camera for BallInCupCamera {
     }
 }
 
-/// The virtual robot set up for an iiwa experiment: its tool and nominal
-/// posture, and a ball-in-cup camera in the experiment's frame.
-pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
+/// The virtual camera of an iiwa experiment: the ball-in-cup simulation
+/// in the experiment's frame, at its policy's `dt`.
+pub fn camera_for(loaded: &LoadedExperiment) -> Result<BallInCupCamera> {
     let task = IiwaTaskConfig::from_experiment(loaded)?;
     let policy = loaded.experiment.build_policy(&loaded.context)?;
     // Scored as the shipped Fig. 7 configs score: a ball that hits the rim
@@ -64,8 +64,14 @@ pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
         score_at_rim_contact: true,
         ..BallInCupConfig::default()
     };
-    let camera = BallInCupCamera::new(&physics, task.origin_m, policy.dt())?;
+    BallInCupCamera::new(&physics, task.origin_m, policy.dt())
+}
+
+/// The virtual robot set up for an iiwa experiment: its tool and nominal
+/// posture, and its ball-in-cup camera ([`camera_for`]).
+pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
+    let task = IiwaTaskConfig::from_experiment(loaded)?;
     let mut options = SimOptions::for_task(&task);
-    options.camera = Some(Box::new(camera));
+    options.camera = Some(Box::new(camera_for(loaded)?));
     Ok(options)
 }

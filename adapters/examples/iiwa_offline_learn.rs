@@ -1,0 +1,189 @@
+//! Screens an iiwa ball-in-cup config's learning offline: CONFIG's policy,
+//! explorer, updater and loop settings, run against the virtual arm
+//! computed in process instead of over the socket in real time. Each
+//! rollout is planned and gated as the iiwa task plans it, followed as the
+//! virtual arm's servo follows it ([`ExecutedMotion::followed`]: KST's
+//! saturating step behind `psearch iiwa-sim`'s lag) and scored by the
+//! virtual camera ([`camera_for`]), so 10 seeds of 100 rollouts take
+//! seconds instead of an hour. It leaves out what the real-time run adds
+//! (the PTP to the start, the settle times, send jitter): confirm a
+//! setting found here with `experiments/iiwa/seeds.sh`.
+//!
+//! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_offline_learn -- CONFIG FIRST_SEED SEEDS [KEY=VALUE ...]`
+//!
+//! Prints one line per seed (first catch, rollouts run, best |d|, explorations
+//! drawn again) and the count of seeds that caught; `OFFLINE_TRACE=1` adds
+//! every rollout's d.
+use std::path::Path;
+
+use psearch_adapters::iiwa::plan::{check, plan};
+use psearch_adapters::iiwa::reward::Measurement;
+use psearch_adapters::iiwa::sim::virtual_camera::{BallInCupCamera, camera_for};
+use psearch_adapters::iiwa::task::rewards_for;
+use psearch_adapters::iiwa::{
+    Camera, ExecutedMotion, IiwaSettings, IiwaTaskConfig, ServoStep, SimOptions,
+};
+use psearch_core::config::BuildContext;
+use psearch_core::serde_json::json;
+use psearch_core::{Experiment, Learner, Outcome, Rewards, Task, Trajectory};
+
+/// The virtual arm and camera in process.
+struct OfflineArm {
+    settings: IiwaSettings,
+    camera: BallInCupCamera,
+    tau: f64,
+}
+
+impl Task for OfflineArm {
+    fn execute(&mut self, traj: &Trajectory, rollout: usize) -> psearch_core::Result<Outcome> {
+        let steps = traj.steps();
+        let s = &self.settings;
+        let refused = |why: String| Outcome {
+            rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
+            success: Some(false),
+            measurement: json!({"status": "refused", "reason": why}),
+        };
+        let p = match plan(traj, s.geometry(), s.limits(), s.period())
+            .and_then(|p| check(&p, &s.geometry().chain, s.limits()).map(|_| p))
+        {
+            Ok(p) => p,
+            Err(e) => return Ok(refused(e.to_string())),
+        };
+        let motion = ExecutedMotion::followed(&p, &s.geometry().chain, &ServoStep::KST, self.tau);
+        let Some(o) = self.camera.observe(&motion) else {
+            return Ok(refused("the camera saw nothing".into()));
+        };
+        let m = Measurement {
+            episode: rollout as u64,
+            t_c_s: Some(o.t_c_s),
+            d_mm: None,
+            ball_mm: Some(o.ball_mm),
+            cup_mm: Some(o.cup_mm),
+            caught: o.caught,
+        };
+        let d = m.distance_mm().map_err(psearch_core::Error::Task)?;
+        let r = s.reward();
+        let (rewards, _) = rewards_for(d, o.t_c_s, r.alpha(), steps, traj.dt);
+        Ok(Outcome {
+            rewards: Rewards::Log(rewards),
+            success: Some(o.caught.unwrap_or(d.abs() <= r.success_distance_mm())),
+            measurement: json!({"status": "ok", "d_mm": d, "t_c_s": o.t_c_s}),
+        })
+    }
+
+    fn limit_usage(&self, traj: &Trajectory) -> psearch_core::Result<Option<f64>> {
+        let s = &self.settings;
+        Ok(Some(
+            match plan(traj, s.geometry(), s.limits(), s.period())
+                .and_then(|p| check(&p, &s.geometry().chain, s.limits()))
+            {
+                Ok(report) => report.limit_usage(s.limits()),
+                Err(_) => f64::INFINITY,
+            },
+        ))
+    }
+}
+
+/// One seed's learner, its task replaced by the offline arm.
+fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Result<Learner> {
+    let mut overrides = overrides.to_vec();
+    overrides.push(format!("seed={seed}"));
+    let loaded = Experiment::load(config, &overrides)?;
+    let e = &loaded.experiment;
+    let policy = e.build_policy(&loaded.context)?;
+    let settings = e.settings_for(policy.as_ref())?;
+    let ctx = BuildContext::new(&loaded.context, &settings).with_policy(policy.as_ref());
+    let explorer = e.explorer.build(&ctx)?;
+    let updater = e.updater.build(&ctx)?;
+    let task_config = IiwaTaskConfig::from_experiment(&loaded)?;
+    let task = OfflineArm {
+        settings: IiwaSettings::new(&task_config, &loaded.context)?,
+        camera: camera_for(&loaded)?,
+        tau: SimOptions::default().servo_time_constant_s,
+    };
+    Learner::new(settings, policy, explorer, updater, Box::new(task))
+}
+
+fn d_of(m: &psearch_core::serde_json::Value) -> f64 {
+    m["d_mm"].as_f64().unwrap_or(f64::NAN)
+}
+
+fn main() -> psearch_core::Result<()> {
+    // Keep the component crates' typetag registrations linked.
+    std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);
+    std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
+    std::hint::black_box(psearch_updaters::Power::new as fn(_) -> _);
+    let args: Vec<String> = std::env::args().collect();
+    let usage = "usage: iiwa_offline_learn CONFIG FIRST_SEED SEEDS [KEY=VALUE ...]";
+    let (Some(config), Some(first), Some(n)) = (args.get(1), args.get(2), args.get(3)) else {
+        return Err(psearch_core::Error::Config(usage.into()));
+    };
+    let parse = |s: &str| {
+        s.parse::<u64>()
+            .map_err(|_| psearch_core::Error::Config(format!("{usage}: {s} is not a count")))
+    };
+    let (first, n) = (parse(first)?, parse(n)?);
+    let overrides = &args[4..];
+    let trace = std::env::var("OFFLINE_TRACE").is_ok_and(|v| v == "1");
+    let seeds: Vec<u64> = (first..first + n).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let results: Vec<(u64, psearch_core::Result<String>)> = std::thread::scope(|scope| {
+        let chunks: Vec<_> = seeds
+            .chunks(seeds.len().div_ceil(threads).max(1))
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&seed| (seed, run_seed(Path::new(config), seed, overrides, trace)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        chunks
+            .into_iter()
+            .flat_map(|h| h.join().expect("a seed's thread panicked"))
+            .collect()
+    });
+    let mut caught = 0;
+    for (seed, r) in results {
+        let line = r?;
+        caught += line.contains("first catch at") as usize;
+        println!("seed {seed}: {line}");
+    }
+    println!("{caught} of {n} seeds caught");
+    Ok(())
+}
+
+fn run_seed(
+    config: &Path,
+    seed: u64,
+    overrides: &[String],
+    trace: bool,
+) -> psearch_core::Result<String> {
+    let mut l = learner(config, seed, overrides)?;
+    l.run(&mut ())?;
+    let rollouts = l.rollouts();
+    let first = rollouts.iter().find(|r| r.success == Some(true));
+    let best = rollouts
+        .iter()
+        .map(|r| d_of(&r.measurement).abs())
+        .fold(f64::INFINITY, f64::min);
+    let mut line = match first {
+        Some(r) => format!("first catch at {}", r.index),
+        None => "no catch".to_string(),
+    };
+    line += &format!(
+        ", {} rollouts, {} caught, best |d| {best:.1} mm, {} redrawn",
+        rollouts.len(),
+        rollouts.iter().filter(|r| r.success == Some(true)).count(),
+        l.state().redrawn_explorations
+    );
+    if trace {
+        let ds: Vec<String> = rollouts
+            .iter()
+            .map(|r| format!("{:.0}", d_of(&r.measurement)))
+            .collect();
+        line += &format!("\n  d: {}", ds.join(" "));
+    }
+    Ok(line)
+}
