@@ -1,88 +1,20 @@
 //! Screens an iiwa ball-in-cup config's learning offline: CONFIG's policy,
-//! explorer, updater and loop settings, run against the virtual arm
-//! computed in process instead of over the socket in real time. Each
-//! rollout is planned and gated as the iiwa task plans it, followed as the
-//! virtual arm's servo follows it ([`ExecutedMotion::followed`]: KST's
-//! saturating step behind `psearch iiwa-sim`'s lag) and scored by the
-//! virtual camera ([`camera_for`]), so 10 seeds of 100 rollouts take
-//! seconds instead of an hour. It leaves out what the real-time run adds
-//! (the PTP to the start, the settle times, send jitter): confirm a
-//! setting found here with `experiments/iiwa/seeds.sh`.
+//! explorer, updater and loop settings, run against
+//! [`OfflineVirtualIiwa`] (the task's planner and gate, the virtual arm's
+//! servo and camera, in process, not in real time) instead of over the
+//! socket, so 10 seeds of 100 rollouts take about 30 s instead of an hour.
+//! Confirm a setting found here with `experiments/iiwa/seeds.sh`.
 //!
-//! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_offline_learn -- CONFIG FIRST_SEED SEEDS [KEY=VALUE ...]`
+//! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_offline_learn -- CONFIG FIRST_SEED SEEDS [KEY=VALUE | --unset KEY ...]`
 //!
 //! Prints one line per seed (first catch, rollouts run, best |d|, explorations
 //! drawn again) and the count of seeds that caught; `OFFLINE_TRACE=1` adds
 //! every rollout's d.
 use std::path::Path;
 
-use psearch_adapters::iiwa::plan::{check, plan};
-use psearch_adapters::iiwa::reward::Measurement;
-use psearch_adapters::iiwa::sim::virtual_camera::{BallInCupCamera, camera_for};
-use psearch_adapters::iiwa::task::rewards_for;
-use psearch_adapters::iiwa::{
-    Camera, ExecutedMotion, IiwaSettings, IiwaTaskConfig, ServoStep, SimOptions,
-};
+use psearch_adapters::iiwa::sim::virtual_camera::OfflineVirtualIiwa;
 use psearch_core::config::BuildContext;
-use psearch_core::serde_json::json;
-use psearch_core::{Experiment, Learner, Outcome, Rewards, Task, Trajectory};
-
-/// The virtual arm and camera in process.
-struct OfflineArm {
-    settings: IiwaSettings,
-    camera: BallInCupCamera,
-    tau: f64,
-}
-
-impl Task for OfflineArm {
-    fn execute(&mut self, traj: &Trajectory, rollout: usize) -> psearch_core::Result<Outcome> {
-        let steps = traj.steps();
-        let s = &self.settings;
-        let refused = |why: String| Outcome {
-            rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
-            success: Some(false),
-            measurement: json!({"status": "refused", "reason": why}),
-        };
-        let p = match plan(traj, s.geometry(), s.limits(), s.period())
-            .and_then(|p| check(&p, &s.geometry().chain, s.limits()).map(|_| p))
-        {
-            Ok(p) => p,
-            Err(e) => return Ok(refused(e.to_string())),
-        };
-        let motion = ExecutedMotion::followed(&p, &s.geometry().chain, &ServoStep::KST, self.tau);
-        let Some(o) = self.camera.observe(&motion) else {
-            return Ok(refused("the camera saw nothing".into()));
-        };
-        let m = Measurement {
-            episode: rollout as u64,
-            t_c_s: Some(o.t_c_s),
-            d_mm: None,
-            ball_mm: Some(o.ball_mm),
-            cup_mm: Some(o.cup_mm),
-            caught: o.caught,
-        };
-        let d = m.distance_mm().map_err(psearch_core::Error::Task)?;
-        let r = s.reward();
-        let (rewards, _) = rewards_for(d, o.t_c_s, r.alpha(), steps, traj.dt);
-        Ok(Outcome {
-            rewards: Rewards::Log(rewards),
-            success: Some(o.caught.unwrap_or(d.abs() <= r.success_distance_mm())),
-            measurement: json!({"status": "ok", "d_mm": d, "t_c_s": o.t_c_s}),
-        })
-    }
-
-    fn limit_usage(&self, traj: &Trajectory) -> psearch_core::Result<Option<f64>> {
-        let s = &self.settings;
-        Ok(Some(
-            match plan(traj, s.geometry(), s.limits(), s.period())
-                .and_then(|p| check(&p, &s.geometry().chain, s.limits()))
-            {
-                Ok(report) => report.limit_usage(s.limits()),
-                Err(_) => f64::INFINITY,
-            },
-        ))
-    }
-}
+use psearch_core::{Experiment, Learner};
 
 /// One seed's learner, its task replaced by the offline arm.
 fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Result<Learner> {
@@ -95,12 +27,7 @@ fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Resu
     let ctx = BuildContext::new(&loaded.context, &settings).with_policy(policy.as_ref());
     let explorer = e.explorer.build(&ctx)?;
     let updater = e.updater.build(&ctx)?;
-    let task_config = IiwaTaskConfig::from_experiment(&loaded)?;
-    let task = OfflineArm {
-        settings: IiwaSettings::new(&task_config, &loaded.context)?,
-        camera: camera_for(&loaded)?,
-        tau: SimOptions::default().servo_time_constant_s,
-    };
+    let task = OfflineVirtualIiwa::for_experiment(&loaded)?;
     Learner::new(settings, policy, explorer, updater, Box::new(task))
 }
 
@@ -114,7 +41,7 @@ fn main() -> psearch_core::Result<()> {
     std::hint::black_box(psearch_explorers::smoothness_metric as fn(usize) -> _);
     std::hint::black_box(psearch_updaters::Power::new as fn(_) -> _);
     let args: Vec<String> = std::env::args().collect();
-    let usage = "usage: iiwa_offline_learn CONFIG FIRST_SEED SEEDS [KEY=VALUE ...]";
+    let usage = "usage: iiwa_offline_learn CONFIG FIRST_SEED SEEDS [KEY=VALUE | --unset KEY ...]";
     let (Some(config), Some(first), Some(n)) = (args.get(1), args.get(2), args.get(3)) else {
         return Err(psearch_core::Error::Config(usage.into()));
     };
@@ -123,7 +50,19 @@ fn main() -> psearch_core::Result<()> {
             .map_err(|_| psearch_core::Error::Config(format!("{usage}: {s} is not a count")))
     };
     let (first, n) = (parse(first)?, parse(n)?);
-    let overrides = &args[4..];
+    // KEY=VALUE as `psearch run --set`, `--unset KEY` as `psearch run --unset`.
+    let mut overrides = Vec::new();
+    let mut rest = args[4..].iter();
+    while let Some(a) = rest.next() {
+        match (a.as_str(), rest.clone().next()) {
+            ("--unset", Some(key)) => {
+                overrides.insert(0, psearch_core::config::unset(key));
+                rest.next();
+            }
+            _ => overrides.push(a.clone()),
+        }
+    }
+    let overrides = &overrides;
     let trace = std::env::var("OFFLINE_TRACE").is_ok_and(|v| v == "1");
     let seeds: Vec<u64> = (first..first + n).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());

@@ -4,10 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use psearch_adapters::iiwa::kinematics::joints_from_deg;
-use psearch_adapters::iiwa::sim::virtual_camera::{BallInCupCamera, sim_options_for};
-use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig};
+use psearch_adapters::iiwa::sim::virtual_camera::{
+    BallInCupCamera, OfflineVirtualIiwa, sim_options_for,
+};
+use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig, sim};
+use psearch_core::config::BuildContext;
 use psearch_core::nalgebra::Vector3;
-use psearch_core::{Experiment, PolicyRepresentation};
+use psearch_core::{BuildOptions, Experiment, PolicyRepresentation};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
 /// Keeps the component crates' typetag registrations linked into this test.
@@ -99,4 +102,58 @@ fn an_iiwa_experiment_sets_up_the_virtual_robot_from_its_typed_task() {
         .expect("not an iiwa task")
         .to_string();
     assert_eq!(e, "the experiment's [task] is not `type = \"iiwa\"`");
+}
+
+/// The offline virtual arm against the real-time one: the default-gate
+/// experiment's initial mean, one rollout through `psearch iiwa-sim`'s
+/// server over the socket and one through [`OfflineVirtualIiwa`], miss by
+/// the same distance, the -84 mm the config documents (measured on the
+/// server; the arm sits exactly at the start after the PTP either way).
+#[test]
+fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
+    link();
+    let path = experiment("iiwa/ball-in-cup-virtual-default-gate.toml");
+    let base = ["rollouts=1".to_string(), "evaluate_initial=true".into()];
+    let loaded = Experiment::load(&path, &base).unwrap();
+    let mut options = sim_options_for(&loaded).unwrap();
+    options.ptp_time_scale = 0.05;
+    let camera = options.camera.take().unwrap();
+    let options = options.with_camera(camera, "127.0.0.1:0".parse().unwrap());
+    let sim = sim::spawn("127.0.0.1:0".parse().unwrap(), options).unwrap();
+    let mut overrides = base.to_vec();
+    overrides.extend([
+        format!("task.address=\"{}\"", sim.addr()),
+        "task.reward.listen=\"127.0.0.1:0\"".into(),
+        format!("task.reward.announce=\"{}\"", sim.camera_addr().unwrap()),
+    ]);
+    let socket = Experiment::load(&path, &overrides).unwrap();
+    let ctx = BuildOptions {
+        assume_yes: true,
+        ..socket.context.clone()
+    };
+    let d_of = |learner: &psearch_core::Learner| {
+        let m = &learner.rollouts()[0].measurement;
+        assert_eq!(m["status"], "ok", "{m}");
+        m["d_mm"].as_f64().unwrap()
+    };
+    let mut over_socket = socket.experiment.build(&ctx).unwrap();
+    over_socket.run(&mut ()).unwrap();
+    let d_socket = d_of(&over_socket);
+
+    let e = &loaded.experiment;
+    let policy = e.build_policy(&loaded.context).unwrap();
+    let settings = e.settings_for(policy.as_ref()).unwrap();
+    let bctx = BuildContext::new(&loaded.context, &settings).with_policy(policy.as_ref());
+    let explorer = e.explorer.build(&bctx).unwrap();
+    let updater = e.updater.build(&bctx).unwrap();
+    let task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
+    let mut offline =
+        psearch_core::Learner::new(settings, policy, explorer, updater, Box::new(task)).unwrap();
+    offline.run(&mut ()).unwrap();
+    let d_offline = d_of(&offline);
+    assert!((d_offline + 84.0).abs() < 2.0, "offline d = {d_offline} mm");
+    assert!(
+        (d_socket - d_offline).abs() < 3.0,
+        "over the socket {d_socket} mm, offline {d_offline} mm"
+    );
 }

@@ -3,16 +3,24 @@
 //! (forward kinematics to the cup, including the servo's lag) and reports
 //! ball and cup at t_c, as the tracker on the real setup would.
 //!
+//! [`OfflineVirtualIiwa`] is the same virtual arm and camera as a task in
+//! process, without the socket or real time: for screening a config's
+//! learning over many seeds before running it against `psearch iiwa-sim`.
+//!
 //! Behind the `ball-in-cup-camera` feature, which adds the dependency on
 //! psearch-tasks.
 
 use nalgebra::Vector3;
-use psearch_core::Result;
 use psearch_core::config::LoadedExperiment;
+use psearch_core::serde_json::json;
+use psearch_core::{Outcome, Result, Rewards, Task, Trajectory};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
-use super::{Camera, ExecutedMotion, Observation, SimOptions};
-use crate::iiwa::IiwaTaskConfig;
+use super::{Camera, ExecutedMotion, Observation, ServoStep, SimOptions};
+use crate::iiwa::plan::{JointPlan, PlanReport, Refusal, check, plan};
+use crate::iiwa::reward::Measurement;
+use crate::iiwa::task::rewards_for;
+use crate::iiwa::{IiwaSettings, IiwaTaskConfig};
 
 /// A [`Camera`] that runs the ball-in-cup simulation on the executed cup
 /// path and reports where ball and cup were at t_c (base frame, mm).
@@ -74,4 +82,95 @@ pub fn sim_options_for(loaded: &LoadedExperiment) -> Result<SimOptions> {
     let mut options = SimOptions::for_task(&task);
     options.camera = Some(Box::new(camera_for(loaded)?));
     Ok(options)
+}
+
+/// An iiwa ball-in-cup experiment's task played offline: each trajectory
+/// is planned and gated as [`crate::iiwa::IiwaTask`] plans it, followed as
+/// the virtual arm's servo follows it ([`ExecutedMotion::followed`] with
+/// KST's step behind `psearch iiwa-sim`'s lag), seen by the experiment's
+/// virtual camera ([`camera_for`]) and rewarded as the task rewards a
+/// measurement. A refused plan is a failed rollout, as on the robot.
+///
+/// What the real-time run adds is left out: the PTP to the start (the
+/// servo starts exactly there), the settle times, the send jitter. The
+/// default-gate experiment's initial mean misses by -83.9 mm here and by
+/// -83.8 mm through `psearch iiwa-sim`; learning runs diverge seed by seed
+/// (a near-rim miss is sensitive to a millimetre), so compare rates over
+/// seeds, not single runs.
+pub struct OfflineVirtualIiwa {
+    settings: IiwaSettings,
+    camera: BallInCupCamera,
+    servo_time_constant_s: f64,
+}
+
+impl OfflineVirtualIiwa {
+    /// The offline task for an iiwa experiment (its `[task]` table).
+    pub fn for_experiment(loaded: &LoadedExperiment) -> Result<Self> {
+        let config = IiwaTaskConfig::from_experiment(loaded)?;
+        Ok(OfflineVirtualIiwa {
+            settings: IiwaSettings::new(&config, &loaded.context)?,
+            camera: camera_for(loaded)?,
+            servo_time_constant_s: SimOptions::default().servo_time_constant_s,
+        })
+    }
+
+    fn plan(&self, traj: &Trajectory) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
+        let s = &self.settings;
+        let p = plan(traj, s.geometry(), s.limits(), s.period())?;
+        let report = check(&p, &s.geometry().chain, s.limits())?;
+        Ok((p, report))
+    }
+}
+
+impl Task for OfflineVirtualIiwa {
+    /// The measurement holds `status` ("ok", "refused" or
+    /// "no-measurement"), and for "ok" `d_mm`, `t_c_s` and `caught`.
+    fn execute(&mut self, traj: &Trajectory, _rollout: usize) -> Result<Outcome> {
+        let steps = traj.steps();
+        let failed = |measurement| Outcome {
+            rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
+            success: Some(false),
+            measurement,
+        };
+        let p = match self.plan(traj) {
+            Ok((p, _)) => p,
+            Err(e) => {
+                return Ok(failed(
+                    json!({"status": "refused", "reason": e.to_string()}),
+                ));
+            }
+        };
+        let chain = &self.settings.geometry().chain;
+        let motion =
+            ExecutedMotion::followed(&p, chain, &ServoStep::KST, self.servo_time_constant_s);
+        let Some(o) = self.camera.observe(&motion) else {
+            return Ok(failed(json!({"status": "no-measurement"})));
+        };
+        let m = Measurement {
+            episode: 0,
+            t_c_s: Some(o.t_c_s),
+            d_mm: None,
+            ball_mm: Some(o.ball_mm),
+            cup_mm: Some(o.cup_mm),
+            caught: o.caught,
+        };
+        let d = m.distance_mm().map_err(psearch_core::Error::Task)?;
+        let r = self.settings.reward();
+        let (rewards, _) = rewards_for(d, o.t_c_s, r.alpha(), steps, traj.dt);
+        let caught = o.caught.unwrap_or(d.abs() <= r.success_distance_mm());
+        Ok(Outcome {
+            rewards: Rewards::Log(rewards),
+            success: Some(caught),
+            measurement: json!({"status": "ok", "d_mm": d, "t_c_s": o.t_c_s, "caught": caught}),
+        })
+    }
+
+    /// As [`crate::iiwa::IiwaTask`]'s: the gate's allowance used, +inf for a
+    /// refused plan.
+    fn limit_usage(&self, traj: &Trajectory) -> Result<Option<f64>> {
+        Ok(Some(match self.plan(traj) {
+            Ok((_, report)) => report.limit_usage(self.settings.limits()),
+            Err(_) => f64::INFINITY,
+        }))
+    }
 }
