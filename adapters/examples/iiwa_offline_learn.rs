@@ -9,12 +9,12 @@
 //!
 //! Prints one line per seed (first catch, rollouts run, best |d|, explorations
 //! drawn again) and the count of seeds that caught; `OFFLINE_TRACE=1` adds
-//! every rollout's d.
+//! every rollout's d, `OFFLINE_THREADS=N` runs N seeds at a time.
 use std::path::Path;
 
 use psearch_adapters::iiwa::sim::virtual_camera::OfflineVirtualIiwa;
 use psearch_core::config::BuildContext;
-use psearch_core::{Experiment, Learner};
+use psearch_core::{Experiment, Learner, Task};
 
 /// One seed's learner, its task replaced by the offline arm.
 fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Result<Learner> {
@@ -65,7 +65,12 @@ fn main() -> psearch_core::Result<()> {
     let overrides = &overrides;
     let trace = std::env::var("OFFLINE_TRACE").is_ok_and(|v| v == "1");
     let seeds: Vec<u64> = (first..first + n).collect();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // OFFLINE_THREADS=N: N seeds at a time (default: one per core).
+    let threads = std::env::var("OFFLINE_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let results: Vec<(u64, psearch_core::Result<String>)> = std::thread::scope(|scope| {
         let chunks: Vec<_> = seeds
             .chunks(seeds.len().div_ceil(threads).max(1))
@@ -118,6 +123,15 @@ fn run_seed(
         l.state().redrawn_explorations
     );
     if trace {
+        // What the initial mean uses of the gate, as the loop measures it.
+        let loaded = Experiment::load(config, overrides)?;
+        let policy = loaded.experiment.build_policy(&loaded.context)?;
+        let task = OfflineVirtualIiwa::for_experiment(&loaded)?;
+        let usage = task.limit_usage(&policy.rollout(&policy.initial_theta())?)?;
+        line += &format!(
+            "\n  the initial mean uses {:.3} of the gate",
+            usage.unwrap_or(f64::NAN)
+        );
         let ds: Vec<String> = rollouts
             .iter()
             .map(|r| format!("{:.0}", d_of(&r.measurement)))

@@ -10,7 +10,7 @@ use psearch_adapters::iiwa::sim::virtual_camera::{
 use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig, sim};
 use psearch_core::config::BuildContext;
 use psearch_core::nalgebra::Vector3;
-use psearch_core::{BuildOptions, Experiment, PolicyRepresentation};
+use psearch_core::{BuildOptions, Experiment, PolicyRepresentation, Task};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
 /// Keeps the component crates' typetag registrations linked into this test.
@@ -156,4 +156,28 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
         (d_socket - d_offline).abs() < 3.0,
         "over the socket {d_socket} mm, offline {d_offline} mm"
     );
+}
+
+/// A motion the gate refuses is a failed rollout offline as on the robot:
+/// zero reward, no success, "refused"; and its limit usage says so first.
+#[test]
+fn the_offline_virtual_arm_refuses_what_the_gate_refuses() {
+    link();
+    let path = experiment("iiwa/ball-in-cup-virtual-default-gate.toml");
+    let loaded = Experiment::load(&path, &[]).unwrap();
+    let policy = loaded.experiment.build_policy(&loaded.context).unwrap();
+    let mut task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
+    let initial = policy.rollout(&policy.initial_theta()).unwrap();
+    let usage = task.limit_usage(&initial).unwrap().unwrap();
+    assert!(usage > 0.85 && usage <= 0.9, "initial mean uses {usage}");
+    // Twice the swing needs far more than the default gate's 5 rad/s^2.
+    let strong = policy.rollout(&(policy.initial_theta() * 2.0)).unwrap();
+    assert!(task.limit_usage(&strong).unwrap().unwrap() > 1.0);
+    let out = task.execute(&strong, 0).unwrap();
+    assert_eq!(out.measurement["status"], "refused", "{}", out.measurement);
+    assert_eq!(out.success, Some(false));
+    match &out.rewards {
+        psearch_core::Rewards::Log(r) => assert!(r.iter().all(|&x| x == f64::NEG_INFINITY)),
+        other => panic!("log rewards expected, got {other:?}"),
+    }
 }
