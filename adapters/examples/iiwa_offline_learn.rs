@@ -13,7 +13,6 @@
 use std::path::Path;
 
 use psearch_adapters::iiwa::sim::virtual_camera::OfflineVirtualIiwa;
-use psearch_core::config::BuildContext;
 use psearch_core::{Experiment, Learner, Task};
 
 /// One seed's learner, its task replaced by the offline arm.
@@ -21,14 +20,10 @@ fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Resu
     let mut overrides = overrides.to_vec();
     overrides.push(format!("seed={seed}"));
     let loaded = Experiment::load(config, &overrides)?;
-    let e = &loaded.experiment;
-    let policy = e.build_policy(&loaded.context)?;
-    let settings = e.settings_for(policy.as_ref())?;
-    let ctx = BuildContext::new(&loaded.context, &settings).with_policy(policy.as_ref());
-    let explorer = e.explorer.build(&ctx)?;
-    let updater = e.updater.build(&ctx)?;
     let task = OfflineVirtualIiwa::for_experiment(&loaded)?;
-    Learner::new(settings, policy, explorer, updater, Box::new(task))
+    loaded
+        .experiment
+        .build_with_task(&loaded.context, Box::new(task))
 }
 
 fn d_of(m: &psearch_core::serde_json::Value) -> f64 {

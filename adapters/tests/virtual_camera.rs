@@ -8,7 +8,6 @@ use psearch_adapters::iiwa::sim::virtual_camera::{
     BallInCupCamera, OfflineVirtualIiwa, sim_options_for,
 };
 use psearch_adapters::iiwa::{Camera, ExecutedMotion, IiwaTaskConfig, sim};
-use psearch_core::config::BuildContext;
 use psearch_core::nalgebra::Vector3;
 use psearch_core::{BuildOptions, Experiment, PolicyRepresentation, Task};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
@@ -140,15 +139,11 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
     over_socket.run(&mut ()).unwrap();
     let d_socket = d_of(&over_socket);
 
-    let e = &loaded.experiment;
-    let policy = e.build_policy(&loaded.context).unwrap();
-    let settings = e.settings_for(policy.as_ref()).unwrap();
-    let bctx = BuildContext::new(&loaded.context, &settings).with_policy(policy.as_ref());
-    let explorer = e.explorer.build(&bctx).unwrap();
-    let updater = e.updater.build(&bctx).unwrap();
     let task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
-    let mut offline =
-        psearch_core::Learner::new(settings, policy, explorer, updater, Box::new(task)).unwrap();
+    let mut offline = loaded
+        .experiment
+        .build_with_task(&loaded.context, Box::new(task))
+        .unwrap();
     offline.run(&mut ()).unwrap();
     let d_offline = d_of(&offline);
     assert!((d_offline + 84.0).abs() < 2.0, "offline d = {d_offline} mm");

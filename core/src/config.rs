@@ -438,6 +438,24 @@ impl Experiment {
 
     /// Builds the live components (validating every value) and the loop.
     pub fn build(&self, options: &BuildOptions) -> Result<crate::Learner> {
+        self.build_inner(options, None)
+    }
+
+    /// As [`Experiment::build`], with `task` instead of the one `[task]`
+    /// describes (e.g. an offline stand-in for a robot task).
+    pub fn build_with_task(
+        &self,
+        options: &BuildOptions,
+        task: Box<dyn Task>,
+    ) -> Result<crate::Learner> {
+        self.build_inner(options, Some(task))
+    }
+
+    fn build_inner(
+        &self,
+        options: &BuildOptions,
+        task: Option<Box<dyn Task>>,
+    ) -> Result<crate::Learner> {
         let settings = self.settings()?;
         let policy = self
             .policy
@@ -451,7 +469,10 @@ impl Experiment {
             .build(&ctx)
             .map_err(|e| e.within("explorer"))?;
         let updater = self.updater.build(&ctx).map_err(|e| e.within("updater"))?;
-        let task = self.task.build(&ctx).map_err(|e| e.within("task"))?;
+        let task = match task {
+            Some(t) => t,
+            None => self.task.build(&ctx).map_err(|e| e.within("task"))?,
+        };
         crate::Learner::new(settings, policy, explorer, updater, task)
     }
 

@@ -16,7 +16,7 @@ use super::config::{
 };
 use super::error::{IiwaError, Result};
 use super::kinematics::{Chain, IkSettings, POSITION_LIMITS_DEG, joints_from_deg, rotation_rpy};
-use super::plan::{Geometry, SafetyLimits};
+use super::plan::{Geometry, JointPlan, PlanReport, Refusal, SafetyLimits};
 
 /// The validated settings: only these can run. Every field is private and
 /// [`IiwaSettings::new`] is the only way to make one, so a task never sees
@@ -192,6 +192,17 @@ impl IiwaSettings {
     /// The limits the safety gate enforces.
     pub fn limits(&self) -> &SafetyLimits {
         &self.limits
+    }
+
+    /// Plans `traj` for the arm and gates the plan (no robot needed): what
+    /// the iiwa task, and its offline stand-in, execute.
+    pub fn plan(
+        &self,
+        traj: &psearch_core::Trajectory,
+    ) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
+        let p = super::plan::plan(traj, &self.geometry, &self.limits, self.period())?;
+        let report = super::plan::check(&p, &self.geometry.chain, &self.limits)?;
+        Ok((p, report))
     }
 
     /// The client's wire guard: positions inside the limits less the

@@ -110,10 +110,7 @@ impl IiwaTask {
 
     /// Plans and gates a trajectory (no robot needed).
     pub fn plan(&self, traj: &Trajectory) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
-        let s = &self.settings;
-        let p = plan::plan(traj, s.geometry(), s.limits(), s.period())?;
-        let report = plan::check(&p, &s.geometry().chain, s.limits())?;
-        Ok((p, report))
+        self.settings.plan(traj)
     }
 
     fn client(&mut self) -> Result<&mut KstClient> {

@@ -17,7 +17,7 @@ use psearch_core::{Outcome, Result, Rewards, Task, Trajectory};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
 use super::{Camera, ExecutedMotion, Observation, ServoStep, SimOptions};
-use crate::iiwa::plan::{JointPlan, PlanReport, Refusal, check, plan};
+use crate::iiwa::plan::{JointPlan, PlanReport, Refusal};
 use crate::iiwa::reward::Measurement;
 use crate::iiwa::task::rewards_for;
 use crate::iiwa::{IiwaSettings, IiwaTaskConfig};
@@ -115,10 +115,7 @@ impl OfflineVirtualIiwa {
     }
 
     fn plan(&self, traj: &Trajectory) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
-        let s = &self.settings;
-        let p = plan(traj, s.geometry(), s.limits(), s.period())?;
-        let report = check(&p, &s.geometry().chain, s.limits())?;
-        Ok((p, report))
+        self.settings.plan(traj)
     }
 }
 
