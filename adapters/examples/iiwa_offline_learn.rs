@@ -2,7 +2,7 @@
 //! explorer, updater and loop settings, run against
 //! [`OfflineVirtualIiwa`] (the task's planner and gate, the virtual arm's
 //! servo and camera, in process, not in real time) instead of over the
-//! socket, so 10 seeds of 100 rollouts take about 30 s instead of an hour.
+//! socket, so 10 seeds of 100 rollouts take 1-2 min on 2 cores instead of an hour.
 //! Confirm a setting found here with `experiments/iiwa/seeds.sh`.
 //!
 //! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_offline_learn -- CONFIG FIRST_SEED SEEDS [KEY=VALUE | --unset KEY ...]`

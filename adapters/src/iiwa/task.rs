@@ -47,7 +47,7 @@ fn fault_reason(err: &IiwaError) -> String {
 
 /// A rollout that ran (or was refused) without a usable measurement: zero
 /// reward, a failed rollout of the policy.
-fn failed(steps: usize, measurement: serde_json::Value) -> Outcome {
+pub(crate) fn failed(steps: usize, measurement: serde_json::Value) -> Outcome {
     Outcome {
         rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
         success: Some(false),

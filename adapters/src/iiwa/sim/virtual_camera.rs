@@ -17,9 +17,8 @@ use psearch_core::{Outcome, Result, Rewards, Task, Trajectory};
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
 
 use super::{Camera, ExecutedMotion, Observation, ServoStep, SimOptions};
-use crate::iiwa::plan::{JointPlan, PlanReport, Refusal};
 use crate::iiwa::reward::Measurement;
-use crate::iiwa::task::rewards_for;
+use crate::iiwa::task::{failed, rewards_for};
 use crate::iiwa::{IiwaSettings, IiwaTaskConfig};
 
 /// A [`Camera`] that runs the ball-in-cup simulation on the executed cup
@@ -113,10 +112,6 @@ impl OfflineVirtualIiwa {
             servo_time_constant_s: SimOptions::default().servo_time_constant_s,
         })
     }
-
-    fn plan(&self, traj: &Trajectory) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
-        self.settings.plan(traj)
-    }
 }
 
 impl Task for OfflineVirtualIiwa {
@@ -124,15 +119,11 @@ impl Task for OfflineVirtualIiwa {
     /// "no-measurement"), and for "ok" `d_mm`, `t_c_s` and `caught`.
     fn execute(&mut self, traj: &Trajectory, _rollout: usize) -> Result<Outcome> {
         let steps = traj.steps();
-        let failed = |measurement| Outcome {
-            rewards: Rewards::Log(vec![f64::NEG_INFINITY; steps]),
-            success: Some(false),
-            measurement,
-        };
-        let p = match self.plan(traj) {
+        let p = match self.settings.plan(traj) {
             Ok((p, _)) => p,
             Err(e) => {
                 return Ok(failed(
+                    steps,
                     json!({"status": "refused", "reason": e.to_string()}),
                 ));
             }
@@ -141,7 +132,7 @@ impl Task for OfflineVirtualIiwa {
         let motion =
             ExecutedMotion::followed(&p, chain, &ServoStep::KST, self.servo_time_constant_s);
         let Some(o) = self.camera.observe(&motion) else {
-            return Ok(failed(json!({"status": "no-measurement"})));
+            return Ok(failed(steps, json!({"status": "no-measurement"})));
         };
         let m = Measurement {
             episode: 0,
@@ -165,7 +156,7 @@ impl Task for OfflineVirtualIiwa {
     /// As [`crate::iiwa::IiwaTask`]'s: the gate's allowance used, +inf for a
     /// refused plan.
     fn limit_usage(&self, traj: &Trajectory) -> Result<Option<f64>> {
-        Ok(Some(match self.plan(traj) {
+        Ok(Some(match self.settings.plan(traj) {
             Ok((_, report)) => report.limit_usage(self.settings.limits()),
             Err(_) => f64::INFINITY,
         }))
