@@ -176,3 +176,36 @@ fn the_offline_virtual_arm_refuses_what_the_gate_refuses() {
         other => panic!("log rewards expected, got {other:?}"),
     }
 }
+
+/// The shipped default-gate experiment learns to catch through the offline
+/// virtual arm (the gate at its defaults, its planner, servo model and
+/// camera): its initial mean misses by -84 mm, and three seeds that caught
+/// early in the screen of experiments/iiwa/README.md (first catch at rollout
+/// 16, 2 and 7 of 100) catch within 40 rollouts, at least two of them (one
+/// run turns on a millimetre at the rim). At a scale too small to leave the
+/// near rim (beta_0 = 2e-6) none of them catches.
+#[test]
+fn the_default_gate_experiment_learns_to_catch_offline() {
+    link();
+    let path = experiment("iiwa/ball-in-cup-virtual-default-gate.toml");
+    let caught = |seed: u64, extra: &[&str]| {
+        let mut overrides = vec![format!("seed={seed}"), "rollouts=40".into()];
+        overrides.extend(extra.iter().map(|s| s.to_string()));
+        let loaded = Experiment::load(&path, &overrides).unwrap();
+        let task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
+        let mut learner = loaded
+            .experiment
+            .build_with_task(&loaded.context, Box::new(task))
+            .unwrap();
+        learner.run(&mut ()).unwrap();
+        learner.rollouts().iter().any(|r| r.success == Some(true))
+    };
+    let seeds = [3, 5, 13];
+    let shipped = seeds.iter().filter(|&&s| caught(s, &[])).count();
+    assert!(shipped >= 2, "{shipped} of 3 seeds caught");
+    let tiny = seeds
+        .iter()
+        .filter(|&&s| caught(s, &["explorer.beta_0=2e-6"]))
+        .count();
+    assert_eq!(tiny, 0, "{tiny} of 3 seeds caught at beta_0 = 2e-6");
+}
