@@ -103,6 +103,17 @@ fn an_iiwa_experiment_sets_up_the_virtual_robot_from_its_typed_task() {
     assert_eq!(e, "the experiment's [task] is not `type = \"iiwa\"`");
 }
 
+/// Runs a loaded iiwa experiment to its end through [`OfflineVirtualIiwa`].
+fn learn_offline(loaded: &psearch_core::LoadedExperiment) -> psearch_core::Learner {
+    let task = OfflineVirtualIiwa::for_experiment(loaded).unwrap();
+    let mut learner = loaded
+        .experiment
+        .build_with_task(&loaded.context, Box::new(task))
+        .unwrap();
+    learner.run(&mut ()).unwrap();
+    learner
+}
+
 /// The offline virtual arm against the real-time one: the default-gate
 /// experiment's initial mean, one rollout through `psearch iiwa-sim`'s
 /// server over the socket and one through [`OfflineVirtualIiwa`], miss by
@@ -139,13 +150,7 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
     over_socket.run(&mut ()).unwrap();
     let d_socket = d_of(&over_socket);
 
-    let task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
-    let mut offline = loaded
-        .experiment
-        .build_with_task(&loaded.context, Box::new(task))
-        .unwrap();
-    offline.run(&mut ()).unwrap();
-    let d_offline = d_of(&offline);
+    let d_offline = d_of(&learn_offline(&loaded));
     assert!((d_offline + 84.0).abs() < 2.0, "offline d = {d_offline} mm");
     assert!(
         (d_socket - d_offline).abs() < 3.0,
@@ -192,13 +197,10 @@ fn the_default_gate_experiment_learns_to_catch_offline() {
         let mut overrides = vec![format!("seed={seed}"), "rollouts=40".into()];
         overrides.extend(extra.iter().map(|s| s.to_string()));
         let loaded = Experiment::load(&path, &overrides).unwrap();
-        let task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
-        let mut learner = loaded
-            .experiment
-            .build_with_task(&loaded.context, Box::new(task))
-            .unwrap();
-        learner.run(&mut ()).unwrap();
-        learner.rollouts().iter().any(|r| r.success == Some(true))
+        learn_offline(&loaded)
+            .rollouts()
+            .iter()
+            .any(|r| r.success == Some(true))
     };
     let seeds = [3, 5, 13];
     let shipped = seeds.iter().filter(|&&s| caught(s, &[])).count();
