@@ -8,8 +8,9 @@
 //! `cargo run --release -p psearch-adapters --features ball-in-cup-camera --example iiwa_offline_learn -- CONFIG FIRST_SEED SEEDS [KEY=VALUE | --unset KEY ...]`
 //!
 //! Prints one line per seed (first catch, rollouts run, best |d|, explorations
-//! drawn again) and the count of seeds that caught; `OFFLINE_TRACE=1` adds
-//! every rollout's d, `OFFLINE_THREADS=N` runs N seeds at a time.
+//! drawn again) and the count of seeds that caught, with the 95% interval
+//! of that rate; `OFFLINE_TRACE=1` adds every rollout's d and the share of
+//! the gate's allowance it used, `OFFLINE_THREADS=N` runs N seeds at a time.
 use std::path::Path;
 
 use psearch_adapters::iiwa::sim::virtual_camera::OfflineVirtualIiwa;
@@ -89,8 +90,27 @@ fn main() -> psearch_core::Result<()> {
         caught += line.contains("first catch at") as usize;
         println!("seed {seed}: {line}");
     }
-    println!("{caught} of {n} seeds caught");
+    let (lo, hi) = wilson_95(caught, n as usize);
+    println!(
+        "{caught} of {n} seeds caught (95% interval of the rate: {:.0}-{:.0}%)",
+        lo * 100.0,
+        hi * 100.0
+    );
     Ok(())
+}
+
+/// The Wilson score interval (95%) of a success rate from `k` of `n`: how
+/// far apart two screens' counts must be before they say different things
+/// (26 of 30: 70-95%).
+fn wilson_95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n, z2) = (k as f64, n as f64, 1.96f64 * 1.96);
+    let p = k / n;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = (z2 * (p * (1.0 - p) / n + z2 / (4.0 * n * n))).sqrt() / (1.0 + z2 / n);
+    ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
 fn run_seed(
@@ -132,6 +152,12 @@ fn run_seed(
             .map(|r| format!("{:.0}", d_of(&r.measurement)))
             .collect();
         line += &format!("\n  d: {}", ds.join(" "));
+        let mut usages = Vec::new();
+        for r in rollouts {
+            let u = task.limit_usage(&policy.rollout(&r.theta)?)?;
+            usages.push(format!("{:.2}", u.unwrap_or(f64::NAN)));
+        }
+        line += &format!("\n  usage: {}", usages.join(" "));
     }
     Ok(line)
 }

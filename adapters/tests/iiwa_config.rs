@@ -6,7 +6,9 @@ mod common;
 
 use psearch_core::{BuildContext, LoopSettings};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
+use psearch_adapters::iiwa::plan::{JointPlan, PlanReport, Refusal};
 use psearch_adapters::iiwa::{
     IiwaTask, IiwaTaskConfig, ScriptedOperator, SimOptions, TargetCamera, sim,
 };
@@ -476,4 +478,37 @@ fn the_virtual_experiment_runs_through_the_episodic_loop() {
         sim.observations().len(),
         seen.iter().filter(|s| s.1["status"] == "ok").count()
     );
+}
+
+/// The settings keep the last plan for the loop's second ask (limit usage,
+/// then execute the same trajectory): a trajectory planned again right
+/// away gets that very plan (its measured IK time too), and one planned in
+/// between gets its own, each as a fresh task plans it (refusals included).
+#[test]
+fn the_last_plan_is_reused_only_for_the_same_trajectory() {
+    link();
+    // A plan without its measured IK time, which differs between plannings.
+    fn untimed(
+        planned: Result<(JointPlan, PlanReport), Refusal>,
+    ) -> Result<(JointPlan, PlanReport), Refusal> {
+        planned.map(|(mut plan, mut report)| {
+            plan.ik_time = Duration::ZERO;
+            report.ik_ms = 0.0;
+            (plan, report)
+        })
+    }
+    let f = experiments().join("ball-in-cup-virtual.toml");
+    let policy = shipped_policy(&f);
+    let task = dry_run_task(&task_table(&f));
+    let a = policy.rollout(&policy.initial_theta()).unwrap();
+    let b = policy.rollout(&(policy.initial_theta() * 0.9)).unwrap();
+    let refused = policy.rollout(&(policy.initial_theta() * 1.25)).unwrap();
+    assert_ne!(untimed(task.plan(&a)), untimed(task.plan(&b)));
+    assert!(task.plan(&refused).is_err());
+    let first = task.plan(&a).unwrap();
+    assert_eq!(task.plan(&a).unwrap(), first, "planned again, not reused");
+    for traj in [&a, &b, &a, &a, &refused, &b, &refused, &a] {
+        let fresh = dry_run_task(&task_table(&f));
+        assert_eq!(untimed(task.plan(traj)), untimed(fresh.plan(traj)));
+    }
 }

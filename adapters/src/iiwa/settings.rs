@@ -3,6 +3,7 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::Duration;
 
 use nalgebra::UnitQuaternion;
@@ -36,6 +37,24 @@ pub struct IiwaSettings {
     servo: ServoSettings,
     joint_log_dir: Option<PathBuf>,
     reward: ValidReward,
+    last_plan: LastPlan,
+}
+
+/// The result of [`IiwaSettings::plan`].
+type Planned = std::result::Result<(JointPlan, PlanReport), Refusal>;
+
+/// The last trajectory [`IiwaSettings::plan`] planned, with its plan. The
+/// loop asks for an exploration's limit usage and then executes the same
+/// trajectory; planning (IK at every servo sample) is most of an offline
+/// rollout's time, so the second call reuses the first one's plan.
+#[derive(Debug, Default)]
+struct LastPlan(Mutex<Option<(psearch_core::Trajectory, Planned)>>);
+
+impl Clone for LastPlan {
+    /// A copy starts empty (a cache, not a setting).
+    fn clone(&self) -> Self {
+        LastPlan::default()
+    }
 }
 
 /// The checked `[task.servo]`: settle times and the watch on the measured
@@ -166,6 +185,7 @@ impl IiwaSettings {
             servo,
             joint_log_dir: config.joint_log_dir.as_deref().map(|d| options.resolve(d)),
             reward,
+            last_plan: LastPlan::default(),
         })
     }
 
@@ -196,10 +216,23 @@ impl IiwaSettings {
 
     /// Plans `traj` for the arm and gates the plan (no robot needed): what
     /// the iiwa task, and its offline stand-in, execute.
-    pub fn plan(
-        &self,
-        traj: &psearch_core::Trajectory,
-    ) -> std::result::Result<(JointPlan, PlanReport), Refusal> {
+    /// Planning the trajectory planned last returns that plan again.
+    pub fn plan(&self, traj: &psearch_core::Trajectory) -> Planned {
+        // A poisoned lock only means a panic elsewhere mid-plan: plan afresh.
+        let last = || self.last_plan.0.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((t, planned)) = last().as_ref()
+            && t == traj
+        {
+            return planned.clone();
+        }
+        // Planned without the lock held, so tasks shared across threads do
+        // not plan one at a time.
+        let planned = self.plan_uncached(traj);
+        *last() = Some((traj.clone(), planned.clone()));
+        planned
+    }
+
+    fn plan_uncached(&self, traj: &psearch_core::Trajectory) -> Planned {
         let p = super::plan::plan(traj, &self.geometry, &self.limits, self.period())?;
         let report = super::plan::check(&p, &self.geometry.chain, &self.limits)?;
         Ok((p, report))
