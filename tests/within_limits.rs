@@ -4,6 +4,7 @@
 //! psearch whose limit is a bound on the position, so every check here is
 //! computed from the trajectory by the test itself.
 
+use psearch::journal::{Record, replay};
 use psearch::nalgebra::DVector;
 use psearch::{
     BuildContext, BuildOptions, Error, Experiment, Learner, Outcome, Result, Rewards, Task,
@@ -104,6 +105,37 @@ fn explorations_within_the_limits_are_the_only_ones_executed_when_asked() {
     if free[0].1 <= 1.0 {
         assert_eq!(free[0].0, kept[0].0);
     }
+}
+
+#[test]
+fn the_journal_keeps_each_rollouts_draws_so_a_rescore_counts_the_redrawn_as_the_run_did() {
+    let bound = 1.5;
+    let mut run = learner(bound, "explore_within_limits = 1.0");
+    while !run.is_done() {
+        run.step().unwrap();
+    }
+    let redrawn = run.record().redrawn_explorations;
+    assert!(redrawn > 0, "the test needs explorations drawn again");
+    // The run's rollout records as the journal writes and reads them.
+    let records: Vec<Record> = run
+        .rollouts()
+        .iter()
+        .map(|r| {
+            serde_json::from_str(&serde_json::to_string(&Record::rollout(r)).unwrap()).unwrap()
+        })
+        .collect();
+    let journaled = records
+        .iter()
+        .filter(|r| matches!(r, Record::Rollout { draws, .. } if *draws > 1))
+        .count();
+    assert_eq!(journaled, redrawn);
+    // A rescore replays the executed rollouts (here with their own rewards).
+    let rewards: Vec<Rewards> = run.rollouts().iter().map(|r| r.rewards.clone()).collect();
+    let mut same = |_: &serde_json::Value, k: usize| Ok(Outcome::new(rewards[k].clone()));
+    let mut replayed = learner(bound, "explore_within_limits = 1.0");
+    replay(&mut replayed, &records, Some(&mut same)).unwrap();
+    assert_eq!(replayed.record().redrawn_explorations, redrawn);
+    assert_eq!(replayed.theta(), run.theta());
 }
 
 #[test]

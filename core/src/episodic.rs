@@ -334,11 +334,11 @@ pub struct Proposal {
     pub draws: usize,
 }
 
-fn one() -> usize {
+pub(crate) fn one() -> usize {
     1
 }
 
-fn is_one(n: &usize) -> bool {
+pub(crate) fn is_one(n: &usize) -> bool {
     *n == 1
 }
 
@@ -774,6 +774,7 @@ impl Learner {
             self.explorer.covariance().clone(),
         )?;
         rollout.exploration = &rollout.theta - &self.state.theta;
+        rollout.draws = draws;
         rollout.stats = self.updater.prepare(&rollout, self.policy.basis())?;
 
         let success = rollout.success == Some(true);

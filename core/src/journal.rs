@@ -102,6 +102,14 @@ pub enum Record {
         rewards: JournalRewards,
         success: Option<bool>,
         measurement: serde_json::Value,
+        /// Explorations drawn for it (written when more than 1), so a
+        /// replay of the executed rollouts (`psearch rescore`) counts the
+        /// redrawn ones as the run did.
+        #[serde(
+            default = "crate::episodic::one",
+            skip_serializing_if = "crate::episodic::is_one"
+        )]
+        draws: usize,
         unix_time: f64,
     },
     /// The mean after an update.
@@ -148,6 +156,7 @@ impl Record {
             rewards: (&r.rewards).into(),
             success: r.success,
             measurement: r.measurement.clone(),
+            draws: r.draws,
             unix_time: now(),
         }
     }
@@ -468,13 +477,14 @@ pub fn replay(
                 rewards,
                 success,
                 measurement,
+                draws,
                 ..
             } => {
                 let proposal = Proposal {
                     index: *index,
                     theta: DVector::from_column_slice(theta),
                     explored: *explored,
-                    draws: 1,
+                    draws: *draws,
                 };
                 let outcome = match rescore.as_mut() {
                     Some(score) => score(measurement, *index)?,

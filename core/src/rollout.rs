@@ -172,6 +172,10 @@ pub struct Rollout {
     /// was sampled around (zero for an evaluation of the mean).
     #[serde(default)]
     pub exploration: DVector<f64>,
+    /// Explorations drawn for it: more than 1 when `explore_within_limits`
+    /// drew again (see [`crate::Proposal::draws`]).
+    #[serde(default = "crate::episodic::one")]
+    pub draws: usize,
     /// The updater's precomputed statistics.
     pub stats: RolloutStats,
 }
@@ -208,6 +212,7 @@ impl Rollout {
             measurement: outcome.measurement,
             covariance,
             exploration: DVector::zeros(0),
+            draws: 1,
             stats: RolloutStats::default(),
         })
     }
