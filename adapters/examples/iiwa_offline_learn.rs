@@ -135,7 +135,7 @@ fn run_seed(
         ", {} rollouts, {} caught, best |d| {best:.1} mm, {} redrawn",
         rollouts.len(),
         rollouts.iter().filter(|r| r.success == Some(true)).count(),
-        l.state().redrawn_explorations
+        l.state().redrawn_explorations()
     );
     if trace {
         // What the initial mean uses of the gate, as the loop measures it.

@@ -266,12 +266,14 @@ pub struct LoopState {
     /// Updates whose step `mean_within_limits` shortened.
     #[serde(default)]
     pub shortened_updates: usize,
-    /// Rollouts whose exploration `explore_within_limits` drew again.
-    #[serde(default)]
-    pub redrawn_explorations: usize,
 }
 
 impl LoopState {
+    /// Rollouts whose exploration `explore_within_limits` drew again.
+    pub fn redrawn_explorations(&self) -> usize {
+        self.rollouts.iter().filter(|r| r.draws > 1).count()
+    }
+
     /// The `n` best rollouts so far, best first (ties: earlier first).
     pub fn best(&self, n: usize) -> Vec<&Rollout> {
         self.ranking
@@ -460,7 +462,6 @@ impl Learner {
             stopped: None,
             faults: Vec::new(),
             shortened_updates: 0,
-            redrawn_explorations: 0,
         };
         let mut learner = Learner {
             trajectory: policy.new_trajectory(),
@@ -821,7 +822,6 @@ impl Learner {
             }
         }
         self.state.consecutive_successes = successes;
-        self.state.redrawn_explorations += (draws > 1) as usize;
         let updated = next_theta.is_some();
         if let Some(t) = next_theta {
             let moved = (&t - &self.state.theta).norm();
@@ -949,7 +949,7 @@ impl Learner {
             final_kinematics: self.kinematics(&self.state.theta),
             faults: self.state.faults.clone(),
             shortened_updates: self.state.shortened_updates,
-            redrawn_explorations: self.state.redrawn_explorations,
+            redrawn_explorations: self.state.redrawn_explorations(),
         }
     }
 
