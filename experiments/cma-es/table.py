@@ -1,4 +1,4 @@
-"""Prints the README's updater x explorer table from the committed
+"""Prints experiments/cma-es/README.md's updater x explorer table from the committed
 summary.csv files (run from the repository root)."""
 
 import csv

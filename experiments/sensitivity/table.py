@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Prints summary.csv of a grid sweep as the Markdown table in README.md."""
+"""Prints summary.csv of a grid sweep as the Markdown table in experiments/sensitivity/README.md."""
 import csv
 import sys
 
