@@ -395,7 +395,7 @@ fn check_mode(args: &[String]) {
     let config = std::path::Path::new(&args[2]);
     let deg: [f64; 7] = std::array::from_fn(|i| arg(args, 3 + i, 0.0));
     let scale: f64 = arg(args, 10, 1.0);
-    let loaded = psearch_core::Experiment::load(config, &[]).expect("config");
+    let loaded = psearch_core::Experiment::load(config, &[], &registry()).expect("config");
     let policy = loaded
         .experiment
         .build_policy(&loaded.context)
@@ -628,4 +628,13 @@ fn main() {
     let params: Vec<String> = best.iter().map(|x| format!("{x:.9}")).collect();
     std::fs::write(format!("{out}.params"), params.join(" ")).expect("write the params");
     eprintln!("wrote {out}");
+}
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
+        .with(psearch_adapters::register)
 }

@@ -20,7 +20,7 @@ use psearch_core::{Experiment, Learner, Task};
 fn learner(config: &Path, seed: u64, overrides: &[String]) -> psearch_core::Result<Learner> {
     let mut overrides = overrides.to_vec();
     overrides.push(format!("seed={seed}"));
-    let loaded = Experiment::load(config, &overrides)?;
+    let loaded = Experiment::load(config, &overrides, &registry())?;
     let task = OfflineVirtualIiwa::for_experiment(&loaded)?;
     loaded
         .experiment
@@ -139,7 +139,7 @@ fn run_seed(
     );
     if trace {
         // What the initial mean uses of the gate, as the loop measures it.
-        let loaded = Experiment::load(config, overrides)?;
+        let loaded = Experiment::load(config, overrides, &registry())?;
         let policy = loaded.experiment.build_policy(&loaded.context)?;
         let task = OfflineVirtualIiwa::for_experiment(&loaded)?;
         let usage = task.limit_usage(&policy.rollout(&policy.initial_theta())?)?;
@@ -160,4 +160,13 @@ fn run_seed(
         line += &format!("\n  usage: {}", usages.join(" "));
     }
     Ok(line)
+}
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
+        .with(psearch_adapters::register)
 }

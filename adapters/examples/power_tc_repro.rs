@@ -55,6 +55,7 @@ fn main() {
             base_dir: "experiments/iiwa".into(),
             ..Default::default()
         },
+        &registry(),
     )
     .unwrap();
     let mut l = loaded.experiment.build(&loaded.context).unwrap();
@@ -67,4 +68,13 @@ fn main() {
         )
     }))
     .unwrap();
+}
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
+        .with(psearch_adapters::register)
 }

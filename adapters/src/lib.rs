@@ -9,10 +9,12 @@
 
 pub mod iiwa;
 
-/// Keeps this crate's typetag registration (`[task] type = "iiwa"`) in a
-/// binary: call it (or name any function of this crate) from the binary,
-/// like the facade's `link_components`.
-#[doc(hidden)]
-pub fn link() -> usize {
-    std::hint::black_box(iiwa::IiwaSettings::new as fn(&_, &_) -> _) as usize
+/// Registers this crate's `[task]` types (the KUKA iiwa). Calling it is
+/// also what links their typetag registrations into a binary.
+pub fn register(registry: &mut psearch_core::Registry) {
+    registry.task::<iiwa::IiwaTaskConfig>(
+        "iiwa",
+        "a KUKA LBR iiwa 7 R800 over KST (real or `psearch iiwa-sim`), behind a safety gate",
+        "",
+    );
 }

@@ -19,11 +19,10 @@ fn config(name: &str) -> psearch::config::LoadedExperiment {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("experiments/fig3")
         .join(name);
-    Experiment::load(&path, &[]).expect("shipped config loads")
+    Experiment::load(&path, &[], &psearch::registry()).expect("shipped config loads")
 }
 
 fn benches(c: &mut Criterion) {
-    psearch::link_components();
     let loaded = config("correlated-updating.toml");
     let exp = &loaded.experiment;
 

@@ -26,7 +26,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::run::{RunOptions, run_experiment};
 use crate::sweep::{SweepOptions, sweep};
-use crate::{BuildOptions, Experiment, SyncPolicy};
+use crate::{BuildOptions, Experiment, Registry, SyncPolicy};
 
 #[derive(Parser)]
 #[command(
@@ -208,6 +208,9 @@ enum Command {
         #[command(flatten)]
         overrides: Overrides,
     },
+    /// Print every registered component type (policy, explorer, updater, task) with its one-line
+    /// doc and its config keys with their defaults.
+    List,
 }
 
 /// `--set KEY=VALUE` and `--unset KEY`, on every command that reads a config.
@@ -300,19 +303,25 @@ impl From<JournalSync> for SyncPolicy {
     }
 }
 
-/// The command line on this process's arguments; returns the exit code
-/// (errors are printed to stderr).
+/// The command line on this process's arguments, with psearch's own
+/// components ([`crate::registry()`]); returns the exit code (errors are
+/// printed to stderr).
 pub fn main() -> ExitCode {
-    main_from(std::env::args_os())
+    main_with(&crate::registry())
+}
+
+/// The command line with the component types of `registry`: a lab's binary
+/// passes `psearch::registry().with(my_lab::register)`.
+pub fn main_with(registry: &Registry) -> ExitCode {
+    main_from(std::env::args_os(), registry)
 }
 
 /// The command line on `args` (the first is the program name).
-pub fn main_from<I, T>(args: I) -> ExitCode
+pub fn main_from<I, T>(args: I, registry: &Registry) -> ExitCode
 where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    crate::link_components();
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
@@ -325,7 +334,7 @@ where
             };
         }
     };
-    match execute(cli) {
+    match execute(cli, registry) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("psearch: error: {}", error_chain(&e));
@@ -413,9 +422,9 @@ fn report_failures(results: &[crate::sweep::ConfigResult], out: &std::path::Path
 }
 
 /// `--report`: DIR/report.html, with its notes.
-fn write_report(dir: &std::path::Path) -> Result<()> {
+fn write_report(dir: &std::path::Path, registry: &Registry) -> Result<()> {
     let path = crate::report::default_path(dir);
-    for n in crate::report::write_report(dir, &path)
+    for n in crate::report::write_report(dir, &path, registry)
         .with_context(|| format!("report {}", dir.display()))?
     {
         println!("note: {n}");
@@ -424,7 +433,7 @@ fn write_report(dir: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-fn execute(cli: Cli) -> Result<()> {
+fn execute(cli: Cli, registry: &Registry) -> Result<()> {
     let progress = std::io::stderr().is_terminal();
     match cli.command {
         Command::Run {
@@ -440,7 +449,7 @@ fn execute(cli: Cli) -> Result<()> {
             if let Some(s) = seed {
                 overrides.push(format!("seed={s}"));
             }
-            let mut loaded = Experiment::load(&config, &overrides)?;
+            let mut loaded = Experiment::load(&config, &overrides, registry)?;
             loaded.context = execution.options(loaded.context);
             let mut learner = loaded
                 .experiment
@@ -479,18 +488,18 @@ fn execute(cli: Cli) -> Result<()> {
                 out.display()
             );
             if report {
-                write_report(&out)?;
+                write_report(&out, registry)?;
             }
         }
         Command::Resume { dir, execution } => {
             let options = execution.options(BuildOptions::default());
             if execution.dry_run {
-                let report = crate::run::resume_dry_run(&dir, options)
+                let report = crate::run::resume_dry_run(&dir, options, registry)
                     .with_context(|| format!("dry run of {}", dir.display()))?;
                 report_dry_run(&report, &dir);
                 return Ok(());
             }
-            let summary = crate::run::resume(&dir, options, progress, execution.sync())
+            let summary = crate::run::resume(&dir, options, progress, execution.sync(), registry)
                 .map_err(|e| stopped(e, &dir))
                 .with_context(|| format!("resume {}", dir.display()))?;
             println!(
@@ -529,6 +538,7 @@ fn execute(cli: Cli) -> Result<()> {
                     shard,
                     force,
                 },
+                registry,
             )?;
             match shard {
                 None => print!(
@@ -543,7 +553,7 @@ fn execute(cli: Cli) -> Result<()> {
                 ),
             }
             if report && shard.is_none() {
-                write_report(&out)?;
+                write_report(&out, registry)?;
             }
             report_failures(&results, &out)?;
         }
@@ -553,9 +563,9 @@ fn execute(cli: Cli) -> Result<()> {
             overrides,
         } => {
             let loaded = config
-                .map(|c| Experiment::load(&c, &overrides.list()))
+                .map(|c| Experiment::load(&c, &overrides.list(), registry))
                 .transpose()?;
-            report_asked(crate::external::ask(&dir, loaded.as_ref())?, &dir);
+            report_asked(crate::external::ask(&dir, loaded.as_ref(), registry)?, &dir);
         }
         Command::Tell { dir, result } => {
             let text = std::fs::read_to_string(&result)
@@ -571,7 +581,7 @@ fn execute(cli: Cli) -> Result<()> {
                             _ => anyhow::anyhow!("{}: {path}: {inner}", result.display()),
                         }
                     })?;
-            let asked = crate::external::tell(&dir, &parsed)?;
+            let asked = crate::external::tell(&dir, &parsed, registry)?;
             if let Some(f) = &parsed.fault {
                 println!(
                     "rollout {}: recorded as a fault ({}), not as a rollout; execute it again",
@@ -581,7 +591,7 @@ fn execute(cli: Cli) -> Result<()> {
             report_asked(asked, &dir);
         }
         Command::Rescore { dir, task, out } => {
-            let s = crate::external::rescore(&dir, &task, &out)?;
+            let s = crate::external::rescore(&dir, &task, &out, registry)?;
             println!(
                 "{}: {} rollouts, final return {:.6} -> {}",
                 s.name,
@@ -596,7 +606,7 @@ fn execute(cli: Cli) -> Result<()> {
             initial,
             allow_robot,
         } => {
-            let loaded = Experiment::load(&config, &overrides.list())?;
+            let loaded = Experiment::load(&config, &overrides.list(), registry)?;
             if initial {
                 println!("{}", crate::eval::initial(&loaded)?);
                 return Ok(());
@@ -629,7 +639,9 @@ fn execute(cli: Cli) -> Result<()> {
             fault,
         } => {
             let mut options = match config {
-                Some(c) => crate::virtual_camera::sim_options_for(&Experiment::load(&c, &[])?)?,
+                Some(c) => {
+                    crate::virtual_camera::sim_options_for(&Experiment::load(&c, &[], registry)?)?
+                }
                 None => crate::adapters::iiwa::SimOptions::default(),
             };
             if lenient {
@@ -657,16 +669,16 @@ fn execute(cli: Cli) -> Result<()> {
             overrides,
             animate,
         } => {
-            let loaded = Experiment::load(&config, &overrides.list())?;
+            let loaded = Experiment::load(&config, &overrides.list(), registry)?;
             let theta = match (&from, rollout) {
                 (None, _) => None,
                 (Some(run), Some(k)) => {
-                    let r = crate::run::reopen(run, BuildOptions::default())?;
+                    let r = crate::run::reopen(run, BuildOptions::default(), registry)?;
                     let theta = r.learner.rollouts().get(k).map(|r| r.theta.clone());
                     Some(theta.with_context(|| format!("{} has no rollout {k}", run.display()))?)
                 }
                 (Some(run), None) => Some(
-                    crate::run::reopen(run, BuildOptions::default())?
+                    crate::run::reopen(run, BuildOptions::default(), registry)?
                         .learner
                         .theta()
                         .clone(),
@@ -702,15 +714,16 @@ fn execute(cli: Cli) -> Result<()> {
         }
         Command::Report { dir, out } => {
             let path = out.unwrap_or_else(|| crate::report::default_path(&dir));
-            let notes = crate::report::write_report(&dir, &path)
+            let notes = crate::report::write_report(&dir, &path, registry)
                 .with_context(|| format!("report {}", dir.display()))?;
             for n in notes {
                 println!("note: {n}");
             }
             println!("report -> {}", path.display());
         }
+        Command::List => print!("{}", registry.describe()?),
         Command::Check { configs, overrides } => {
-            crate::sweep::load_all(&configs, &overrides.list())?;
+            crate::sweep::load_all(&configs, &overrides.list(), registry)?;
             for c in &configs {
                 println!("ok: {}", c.display());
             }

@@ -18,7 +18,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use psearch_core::config::LoadedExperiment;
-use psearch_core::{BuildOptions, Error, Learner, Outcome, Proposal, Result, Rewards};
+use psearch_core::{BuildOptions, Error, Learner, Outcome, Proposal, Registry, Result, Rewards};
 use serde::{Deserialize, Serialize};
 
 use psearch_core::files::{RunSummary, create_dir, write_atomic};
@@ -136,7 +136,7 @@ fn write_next(dir: &Path, next: &NextRollout) -> Result<()> {
 
 /// `psearch ask DIR [--config CONFIG]`: starts the run from CONFIG if DIR
 /// holds none, then writes the next rollout.
-pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
+pub fn ask(dir: &Path, config: Option<&LoadedExperiment>, registry: &Registry) -> Result<Asked> {
     let has_run = dir.join(FILE).exists();
     match (has_run, config) {
         (false, None) => {
@@ -159,7 +159,7 @@ pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
     }
     let Reopened {
         name, mut learner, ..
-    } = reopen(dir, BuildOptions::default())?;
+    } = reopen(dir, BuildOptions::default(), registry)?;
     if learner.is_done() {
         let _ = std::fs::remove_file(dir.join("next.json"));
         return write_folder(dir, &name, &learner).map(Asked::Finished);
@@ -172,10 +172,10 @@ pub fn ask(dir: &Path, config: Option<&LoadedExperiment>) -> Result<Asked> {
 
 /// `psearch tell DIR RESULT`: records the result of the rollout asked last,
 /// updates, and writes the next rollout (or the summary at the end).
-pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
+pub fn tell(dir: &Path, result: &TellResult, registry: &Registry) -> Result<Asked> {
     let Reopened {
         name, mut learner, ..
-    } = reopen(dir, BuildOptions::default())?;
+    } = reopen(dir, BuildOptions::default(), registry)?;
     if learner.is_done() {
         return Err(Error::Protocol(format!(
             "the run in {} has ended; there is nothing to tell",
@@ -261,7 +261,12 @@ pub fn tell(dir: &Path, result: &TellResult) -> Result<Asked> {
 
 /// `psearch rescore DIR --task FILE --out NEW`: FILE holds a `[task]` table
 /// (a whole experiment config is fine: only its task is used).
-pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<RunSummary> {
+pub fn rescore(
+    dir: &Path,
+    task_file: &Path,
+    out: &Path,
+    registry: &Registry,
+) -> Result<RunSummary> {
     // The replay is a result, not a run to continue: no journal.
     if holds_results(out) {
         return Err(Error::Protocol(format!(
@@ -274,7 +279,7 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<RunSummary> {
         loaded,
         records,
         ..
-    } = reopen(dir, BuildOptions::default())?;
+    } = reopen(dir, BuildOptions::default(), registry)?;
     let text = std::fs::read_to_string(task_file).map_err(|e| Error::io(task_file, e))?;
     let new: toml::Table = toml::from_str(&text)
         .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
@@ -292,7 +297,7 @@ pub fn rescore(dir: &Path, task_file: &Path, out: &Path) -> Result<RunSummary> {
             .unwrap_or_default(),
         ..Default::default()
     };
-    let mut rescored = psearch_core::Experiment::parse(&text, &[], context)
+    let mut rescored = psearch_core::Experiment::parse(&text, &[], context, registry)
         .map_err(|e| Error::Config(format!("{}: {e}", task_file.display())))?;
     rescored.experiment.name = Some(format!("{name}-rescored"));
     let in_task_file = |e: Error| {

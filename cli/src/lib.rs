@@ -15,8 +15,8 @@
 //!   [`sweep`], [`external`] (ask/tell) behind the command line.
 //!
 //! This facade re-exports the component crates, so a lab's crate depends on
-//! one name; naming each of them here also keeps their typetag
-//! registrations linked into whatever uses this crate.
+//! one name; [`registry()`] registers
+//! their component types (and so keeps their typetag impls linked).
 
 #![deny(missing_docs)]
 
@@ -55,17 +55,15 @@ pub mod sweep;
 pub mod guide {}
 pub mod stats;
 
-/// Keeps psearch's own components registered in the final binary: the
-/// linker keeps a library's typetag registrations only when something in it
-/// is used. [`cli::main`] calls it; a program of your own that only loads
-/// configs (and names nothing else of psearch's components) calls it once
-/// before [`Experiment::load`]. Returns a meaningless number (so the calls
-/// cannot be optimized away).
-pub fn link_components() -> usize {
-    std::hint::black_box(explorers::smoothness_metric as fn(usize) -> _) as usize
-        ^ std::hint::black_box(policies::Demonstration::parse as fn(&str) -> _) as usize
-        ^ std::hint::black_box(updaters::Power::new as fn(_) -> _) as usize
-        ^ std::hint::black_box(tasks::TrajectoryFit::new as fn(&_, usize, &_) -> _) as usize
-        ^ adapters::link()
-        ^ std::hint::black_box(tasks::ball_in_cup::BallInCup::new as fn(&_) -> _) as usize
+/// Every component type psearch ships, from each component crate's
+/// `register`: what [`cli::main`] loads configs with. A lab adds its own
+/// with [`Registry::with`] (or the typed calls) and passes the result to
+/// [`cli::main_with`] or [`Experiment::load`].
+pub fn registry() -> Registry {
+    Registry::new()
+        .with(policies::register)
+        .with(explorers::register)
+        .with(updaters::register)
+        .with(tasks::register)
+        .with(adapters::register)
 }

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use psearch_core::files::{RunSummary, write_atomic};
 use psearch_core::journal::{self, Record};
 use psearch_core::nalgebra::DVector;
-use psearch_core::{BuildOptions, Error, Experiment, LoadedExperiment, Result};
+use psearch_core::{BuildOptions, Error, Experiment, LoadedExperiment, Registry, Result};
 use psearch_tasks::ball_in_cup::Measurement;
 use psearch_tasks::ball_in_cup::render::animation::{
     Animation, PLAYER_CSS, PLAYER_JS, escape_html, players_html,
@@ -129,9 +129,9 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 
 /// Writes the report of the run or sweep folder `dir` to `path`; returns
 /// notes on what it left out and why.
-pub fn write_report(dir: &Path, path: &Path) -> Result<Vec<String>> {
+pub fn write_report(dir: &Path, path: &Path, registry: &Registry) -> Result<Vec<String>> {
     let (page, notes) = if dir.join(journal::FILE).is_file() {
-        run_report(dir)?
+        run_report(dir, registry)?
     } else if dir.join("summary.csv").is_file() {
         sweep_report(dir)?
     } else {
@@ -155,7 +155,7 @@ fn task_type(loaded: &LoadedExperiment) -> Option<String> {
         .map(str::to_string)
 }
 
-fn run_report(dir: &Path) -> Result<(Page, Vec<String>)> {
+fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
     let contents = journal::read(dir)?;
     let Record::Header {
         name,
@@ -294,7 +294,7 @@ fn run_report(dir: &Path) -> Result<(Page, Vec<String>)> {
         base_dir: base_dir.clone(),
         ..BuildOptions::default()
     };
-    let loaded = Experiment::parse(config, &[], options)?;
+    let loaded = Experiment::parse(config, &[], options, registry)?;
     let final_theta = summary
         .as_ref()
         .map(|s| s.final_theta.clone())

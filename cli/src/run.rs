@@ -26,7 +26,7 @@ use psearch_core::files::{CurveFile, RunSummary, SummaryFile, create_dir};
 use psearch_core::journal::{FILE, Journal, SyncPolicy};
 pub use psearch_core::journal::{Reopened, create_run, holds_results, reopen};
 use psearch_core::{
-    BuildOptions, Error, Learner, LoadedExperiment, Observer, Result, Rollout, RunRecord,
+    BuildOptions, Error, Learner, LoadedExperiment, Observer, Registry, Result, Rollout, RunRecord,
 };
 
 use crate::plot::{Series, learning_curves};
@@ -77,10 +77,11 @@ pub fn resume(
     options: BuildOptions,
     progress: bool,
     sync: Option<SyncPolicy>,
+    registry: &Registry,
 ) -> Result<RunSummary> {
     let Reopened {
         name, mut learner, ..
-    } = reopen(dir, options)?;
+    } = reopen(dir, options, registry)?;
     let sync = sync.unwrap_or_else(|| SyncPolicy::for_task(learner.task_is_simulated()));
     let journal = Journal::open(&dir.join(FILE), sync)?;
     drive(&name, &mut learner, journal, dir, progress)
@@ -140,8 +141,12 @@ pub fn dry_run(learner: &mut Learner, out: &Path) -> Result<DryRunReport> {
 
 /// `psearch resume DIR --dry-run`: [`dry_run`] from where DIR's journal
 /// ends; the journal is replayed and left as it is.
-pub fn resume_dry_run(dir: &Path, options: BuildOptions) -> Result<DryRunReport> {
-    let Reopened { mut learner, .. } = reopen(dir, options)?;
+pub fn resume_dry_run(
+    dir: &Path,
+    options: BuildOptions,
+    registry: &Registry,
+) -> Result<DryRunReport> {
+    let Reopened { mut learner, .. } = reopen(dir, options, registry)?;
     dry_run(&mut learner, dir)
 }
 

@@ -14,7 +14,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use psearch_core::config::LoadedExperiment;
-use psearch_core::{Error, Experiment, Result, RunRecord};
+use psearch_core::{Error, Experiment, Registry, Result, RunRecord};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -354,8 +354,12 @@ pub struct KinematicsSummary {
 
 /// Loads and validates every config (building one learner each) before any
 /// run starts.
-pub fn load_all(configs: &[PathBuf], overrides: &[String]) -> Result<Vec<LoadedExperiment>> {
-    Ok(load_grid(configs, overrides, &[])?.0)
+pub fn load_all(
+    configs: &[PathBuf],
+    overrides: &[String],
+    registry: &Registry,
+) -> Result<Vec<LoadedExperiment>> {
+    Ok(load_grid(configs, overrides, &[], registry)?.0)
 }
 
 /// [`load_all`] at every point of the grid (config-major, the last axis
@@ -364,6 +368,7 @@ pub fn load_grid(
     configs: &[PathBuf],
     overrides: &[String],
     grid: &[GridAxis],
+    registry: &Registry,
 ) -> Result<(Vec<LoadedExperiment>, Vec<GridPoint>)> {
     let mut points: Vec<Vec<&toml::Value>> = vec![Vec::new()];
     for axis in grid {
@@ -389,7 +394,7 @@ pub fn load_grid(
                     .zip(point)
                     .map(|(a, v)| format!("{}={v}", a.key)),
             );
-            let mut l = Experiment::load(path, &all)?;
+            let mut l = Experiment::load(path, &all, registry)?;
             let values: Vec<String> = point.iter().map(|v| grid_label(v)).collect();
             let config = l.name();
             if !grid.is_empty() {
@@ -512,7 +517,11 @@ fn run_jobs(
 
 /// `psearch sweep`: runs and writes everything; returns the results (the
 /// caller reports failures).
-pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResult>> {
+pub fn sweep(
+    configs: &[PathBuf],
+    opts: &SweepOptions,
+    registry: &Registry,
+) -> Result<Vec<ConfigResult>> {
     use psearch_core::limits::{MAX_SEEDS, MAX_SWEEP_JOBS};
     if opts.seeds == 0 || opts.seeds > MAX_SEEDS {
         return Err(Error::param(
@@ -546,7 +555,7 @@ pub fn sweep(configs: &[PathBuf], opts: &SweepOptions) -> Result<Vec<ConfigResul
             ),
         ));
     }
-    let (loaded, grid_points) = load_grid(configs, &opts.overrides, &opts.grid)?;
+    let (loaded, grid_points) = load_grid(configs, &opts.overrides, &opts.grid, registry)?;
     let mut manifest = Manifest {
         names: loaded.iter().map(LoadedExperiment::name).collect(),
         seeds: opts.seeds,

@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::registry::{Kind, Registry};
 use crate::traits::{Explorer, PolicyRepresentation, Task, Updater};
 use crate::{Error, LoopSettings, Result};
 
@@ -349,7 +350,12 @@ const COMPONENTS: [&str; 4] = ["policy", "explorer", "updater", "task"];
 impl Experiment {
     /// Reads `path`, applies `--set KEY=VALUE` overrides, and parses the
     /// result. Errors name the file, the table or key, and the reason.
-    pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedExperiment> {
+    /// Every component `type` must be one `registry` holds.
+    pub fn load(
+        path: &Path,
+        overrides: &[String],
+        registry: &Registry,
+    ) -> Result<LoadedExperiment> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         // Absolute, so a run started as `psearch run config.toml` resolves its
         // relative files from anywhere when it is resumed.
@@ -366,6 +372,7 @@ impl Experiment {
                 ..Default::default()
             },
             Some(path),
+            registry,
         )?;
         loaded.source = path.to_path_buf();
         Ok(loaded)
@@ -377,8 +384,9 @@ impl Experiment {
         text: &str,
         overrides: &[String],
         context: BuildOptions,
+        registry: &Registry,
     ) -> Result<LoadedExperiment> {
-        Self::parse_from(text, overrides, context, None)
+        Self::parse_from(text, overrides, context, None, registry)
     }
 
     /// Errors in the text name `file`; errors in an override name the override.
@@ -387,6 +395,7 @@ impl Experiment {
         overrides: &[String],
         context: BuildOptions,
         file: Option<&Path>,
+        registry: &Registry,
     ) -> Result<LoadedExperiment> {
         let in_file = |e: Error| match file {
             Some(f) => Error::Config(format!("{}: {e}", f.display())),
@@ -397,7 +406,7 @@ impl Experiment {
         for o in overrides {
             apply_override(&mut table, o)?;
         }
-        let experiment = Self::from_table(&table).map_err(in_file)?;
+        let experiment = Self::from_table(&table, registry).map_err(in_file)?;
         Ok(LoadedExperiment {
             experiment,
             table,
@@ -406,7 +415,7 @@ impl Experiment {
         })
     }
 
-    fn from_table(table: &toml::Table) -> Result<Experiment> {
+    fn from_table(table: &toml::Table, registry: &Registry) -> Result<Experiment> {
         // Each component table is deserialized on its own, so that an error
         // inside it names the table (serde reports internally tagged errors
         // without a location).
@@ -416,6 +425,11 @@ impl Experiment {
                 Some(toml::Value::Table(t)) => {
                     if !t.contains_key("type") {
                         return Err(Error::Config(format!("[{c}]: missing key `type`")));
+                    }
+                    if let (Some(kind), toml::Value::String(name)) =
+                        (Kind::from_table(c), &t["type"])
+                    {
+                        registry.check(kind, name)?;
                     }
                     // `type` first: typetag then reads the rest in place, so an
                     // error inside the component can name its key.
@@ -583,10 +597,11 @@ fn initial_movement_is_finite(policy: &dyn crate::PolicyRepresentation) -> Resul
     Ok(())
 }
 
-/// Appended to an unknown `type`: the usual cause when the type is a lab's own.
-pub const UNKNOWN_TYPE_HINT: &str = " (if this type is defined in a library crate of your own, \
-the binary must use that crate, e.g. call a function of it in main, or the linker drops its \
-registration; see the psearch::cli docs)";
+/// Appended when the registry holds a `type` that serde does not know: the
+/// crate's registering call did not link its typetag impls (a `register`
+/// that names the config types from another crate than the one defining them).
+pub const UNKNOWN_TYPE_HINT: &str = " (the type is in the registry but its typetag impl is not \
+linked: register it from the crate that defines it; see psearch::registry)";
 
 fn check_component(name: &str, value: toml::Value) -> Result<()> {
     let wrap = |e: serde_path_to_error::Error<toml::de::Error>| {

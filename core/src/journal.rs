@@ -31,6 +31,7 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 use crate::files::{CurveFile, RunSummary, create_dir, write_atomic};
+use crate::registry::Registry;
 use crate::{
     BuildOptions, Error, Experiment, FaultRecord, Learner, LoadedExperiment, Observer, Outcome,
     Proposal, Result, Rewards, Rollout, RunRecord,
@@ -565,7 +566,7 @@ pub struct Reopened {
 
 /// Reads DIR's journal and replays it through a learner built from the
 /// config the run started with. `options` carries --yes / --dry-run.
-pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
+pub fn reopen(dir: &Path, options: BuildOptions, registry: &Registry) -> Result<Reopened> {
     let contents = read(dir)?;
     let Record::Header {
         name,
@@ -594,7 +595,7 @@ pub fn reopen(dir: &Path, options: BuildOptions) -> Result<Reopened> {
         base_dir: base_dir.clone(),
         ..options
     };
-    let loaded = Experiment::parse(config, &[], options)?;
+    let loaded = Experiment::parse(config, &[], options, registry)?;
     let mut learner = loaded.experiment.build(&loaded.context)?;
     replay(&mut learner, &contents.records, None)?;
     // Only a journal that replayed is repaired: a refused one stays as it was.

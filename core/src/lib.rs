@@ -15,6 +15,7 @@ pub mod journal;
 pub mod limits;
 pub mod linalg;
 pub mod observer;
+pub mod registry;
 pub mod rollout;
 pub mod traits;
 /// Desired trajectories and the kinematics tasks report of them.
@@ -32,6 +33,7 @@ pub use episodic::{
 pub use error::{BoxError, Error, Result, check};
 pub use journal::{Journal, SyncPolicy};
 pub use observer::{Observer, on_rollout};
+pub use registry::{Kind, Registry};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
 pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
 pub use trajectory::{Kinematics, Trajectory};

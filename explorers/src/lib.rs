@@ -39,3 +39,44 @@ pub use explorer::{
 };
 pub use pi_bb::{PiBbCovariance, PiBbCovarianceConfig};
 pub use smoothness::{second_difference, smoothness_metric};
+
+/// Registers this crate's `[explorer]` types and CMA-ES's `[updater]`.
+/// Calling it is also what links their typetag registrations into a binary.
+pub fn register(registry: &mut psearch_core::Registry) {
+    registry
+        .explorer::<DiagonalConstantConfig>(
+            "diagonal-constant",
+            "Sigma = diag(variance), never updated",
+            "variance = 1.0",
+        )
+        .explorer::<DiagonalAdaptiveConfig>(
+            "diagonal-adaptive",
+            "Sigma diagonal, updated by the paper's Eq. (6)",
+            "variance = 1.0",
+        )
+        .explorer::<CorrelatedConfig>(
+            "correlated",
+            "Sigma_k = beta_k R^-1 with a schedule for beta_k",
+            "beta_0 = 1.0",
+        )
+        .explorer::<EigenLambdaConfig>(
+            "eigen-lambda",
+            "the paper's method: Sigma = Psi Lambda Psi^T, Lambda by Eq. (8)",
+            "",
+        )
+        .explorer::<PiBbCovarianceConfig>(
+            "pi-bb-covariance",
+            "PI-BB's reward-weighted covariance estimate",
+            "beta_0 = 1.0",
+        )
+        .explorer::<CmaEsConfig>(
+            "cma-es",
+            "CMA-ES's step size, covariance and evolution paths (Hansen's tutorial)",
+            "sigma_0 = 1.0",
+        )
+        .updater::<CmaEsUpdaterConfig>(
+            "cma-es",
+            "CMA-ES's weighted recombination of the generation's best mu",
+            "",
+        );
+}

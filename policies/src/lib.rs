@@ -27,3 +27,19 @@ pub use demonstration::Demonstration;
 pub use dmp::{Dmp, DmpConfig};
 pub use ijspeert::{Ijspeert, IjspeertConfig};
 pub use kernels::{MAX_BASIS_ENTRIES, MAX_TRAJECTORY_ENTRIES};
+
+/// Registers this crate's `[policy]` types. Calling it is also what links
+/// their typetag registrations into a binary.
+pub fn register(registry: &mut psearch_core::Registry) {
+    registry
+        .policy::<IjspeertConfig>(
+            "ijspeert",
+            "the Ijspeert/Schaal DMP with Euler steps (the Fig. 3 benchmark's)",
+            "",
+        )
+        .policy::<DmpConfig>(
+            "dmp",
+            "the paper's DMP, Eq. (1)-(2), RK4; learned from a demonstration CSV",
+            "",
+        );
+}

@@ -119,7 +119,7 @@ impl Experiment {
         seed: Option<u64>,
     ) -> PyResult<Self> {
         let o = overrides(set, seed)?;
-        let loaded = CoreExperiment::load(&path, &o).py_err(py)?;
+        let loaded = CoreExperiment::load(&path, &o, &crate::registry()).py_err(py)?;
         Self::new(py, loaded)
     }
 
@@ -149,6 +149,7 @@ impl Experiment {
                 base_dir,
                 ..Default::default()
             },
+            &crate::registry(),
         )
         .py_err(py)?;
         Self::new(py, loaded)
@@ -365,7 +366,13 @@ pub fn resume(
     clear_task_exception();
     let outcome = py.detach(|| {
         with_callable(task, || {
-            psearch::run::resume(&dir, BuildOptions::default(), false, sync)
+            psearch::run::resume(
+                &dir,
+                BuildOptions::default(),
+                false,
+                sync,
+                &crate::registry(),
+            )
         })
     });
     finish(py, outcome.map(drop), || RunResult::from_folder(py, &dir))

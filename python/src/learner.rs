@@ -117,7 +117,11 @@ impl Learner {
     #[pyo3(signature = (dir, task=None))]
     fn open(py: Python<'_>, dir: PathBuf, task: Option<Py<PyAny>>) -> PyResult<Self> {
         let r = py
-            .detach(|| with_callable(task, || reopen(&dir, BuildOptions::default())))
+            .detach(|| {
+                with_callable(task, || {
+                    reopen(&dir, BuildOptions::default(), &crate::registry())
+                })
+            })
             .py_err(py)?;
         let journal = Journal::open(&dir.join(FILE), SyncPolicy::EveryRecord).py_err(py)?;
         Ok(Learner::new(r.name, r.learner, Some(dir), Some(journal)))

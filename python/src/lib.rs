@@ -24,8 +24,6 @@ mod task;
 /// docstrings and type stubs) by `psearch/__init__.py`.
 #[pymodule]
 fn _psearch(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    psearch::link_components();
-    task::link();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<experiment::Experiment>()?;
     m.add_class::<experiment::RunResult>()?;
@@ -37,4 +35,10 @@ fn _psearch(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep::sweep_summary, m)?)?;
     m.add_function(wrap_pyfunction!(task::_time_task_execute, m)?)?;
     Ok(())
+}
+
+/// psearch's component types and the `python` task: what every config
+/// loaded from Python is checked against.
+pub(crate) fn registry() -> psearch::Registry {
+    psearch::registry().with(task::register)
 }

@@ -75,8 +75,8 @@ pub fn sweep_summary<'py>(
         })
         .transpose()?;
     let outcome = py.detach(|| match &pool {
-        Some(p) => p.install(|| sweep(&configs, &opts)),
-        None => sweep(&configs, &opts),
+        Some(p) => p.install(|| sweep(&configs, &opts, &crate::registry())),
+        None => sweep(&configs, &opts, &crate::registry()),
     });
     let table = std::fs::read_to_string(dir.join("summary.csv"));
     if temporary {

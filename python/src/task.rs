@@ -35,9 +35,13 @@ pub fn with_callable<R>(callable: Option<Py<PyAny>>, f: impl FnOnce() -> R) -> R
     out
 }
 
-/// Keeps this module's typetag registration linked (see `psearch::link_components`).
-pub fn link() -> usize {
-    std::hint::black_box(PythonTask::execute as fn(&mut PythonTask, _, _) -> _) as usize
+/// Registers `[task] type = "python"` (and so keeps its typetag impl linked).
+pub fn register(registry: &mut psearch::Registry) {
+    registry.task::<PythonTaskConfig>(
+        "python",
+        "rollouts executed by the Python callable given to run(task=...)",
+        "",
+    );
 }
 
 /// `[task] type = "python"`: no keys; the rollouts are executed by the

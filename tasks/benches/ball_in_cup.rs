@@ -8,15 +8,12 @@ use std::path::Path;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use psearch_core::{Experiment, nalgebra::DVector};
-use psearch_explorers as _;
-use psearch_policies as _;
 use psearch_tasks::ball_in_cup::{BallInCup, BallInCupConfig};
-use psearch_updaters as _;
 
 fn rollouts(c: &mut Criterion) {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/fig7/eigen-lambda-far.toml");
-    let loaded = Experiment::load(&path, &[]).expect("the fig7 config loads");
+    let loaded = Experiment::load(&path, &[], &registry()).expect("the fig7 config loads");
     let policy = loaded
         .experiment
         .build_policy(&loaded.context)
@@ -60,3 +57,11 @@ fn rollouts(c: &mut Criterion) {
 
 criterion_group!(benches, rollouts);
 criterion_main!(benches);
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
+}

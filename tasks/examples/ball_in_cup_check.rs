@@ -5,10 +5,6 @@
 //! the 5th consecutive catch.
 
 use psearch_core::Experiment;
-use psearch_explorers as _;
-use psearch_policies as _;
-use psearch_tasks as _;
-use psearch_updaters as _;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
@@ -27,7 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     for path in &args {
-        let loaded = Experiment::load(path.as_ref(), &sets)?;
+        let loaded = Experiment::load(path.as_ref(), &sets, &registry())?;
         let mut learner = loaded.experiment.build(&loaded.context)?;
         let r = learner.step()?;
         let m = &r.measurement;
@@ -46,7 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for seed in 0..runs {
                 let mut s = sets.clone();
                 s.push(format!("seed={seed}"));
-                let l = Experiment::load(path.as_ref(), &s)?;
+                let l = Experiment::load(path.as_ref(), &s, &registry())?;
                 let mut learner = l.experiment.build(&l.context)?;
                 let rec = learner.run(&mut ())?;
                 let ds: Vec<String> = learner
@@ -82,4 +78,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
+}
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
 }

@@ -5,15 +5,11 @@
 //! CONFIG.toml TARGET_MM C_LOW C_HIGH` prints c, d and the weights.
 
 use psearch_core::Experiment;
-use psearch_explorers as _;
-use psearch_policies as _;
-use psearch_tasks as _;
-use psearch_updaters as _;
 
 fn d_for(path: &str, weights: &[f64]) -> Result<(f64, bool), Box<dyn std::error::Error>> {
     let list: Vec<String> = weights.iter().map(|w| format!("{w:.6}")).collect();
     let set = vec![format!("policy.weights=[{}]", list.join(", "))];
-    let l = Experiment::load(path.as_ref(), &set)?;
+    let l = Experiment::load(path.as_ref(), &set, &registry())?;
     let mut learner = l.experiment.build(&l.context)?;
     let r = learner.step()?;
     Ok((
@@ -33,7 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         a.get(2).map_or(Ok(0.9), |s| s.parse())?,
         a.get(3).map_or(Ok(1.1), |s| s.parse())?,
     );
-    let l = Experiment::load(path.as_ref(), &[])?;
+    let l = Experiment::load(path.as_ref(), &[], &registry())?;
     let learner = l.experiment.build(&l.context)?;
     let theta0: Vec<f64> = learner.theta().iter().copied().collect();
     let scaled = |c: f64| theta0.iter().map(|w| w * c).collect::<Vec<f64>>();
@@ -64,4 +60,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let list: Vec<String> = w.iter().map(|w| format!("{w:.6}")).collect();
     println!("weights = [{}]", list.join(", "));
     Ok(())
+}
+
+fn registry() -> psearch_core::Registry {
+    psearch_core::Registry::new()
+        .with(psearch_policies::register)
+        .with(psearch_explorers::register)
+        .with(psearch_updaters::register)
+        .with(psearch_tasks::register)
 }

@@ -18,3 +18,24 @@ pub mod trajectory_fit;
 
 pub use external::{External, ExternalConfig};
 pub use trajectory_fit::{Target, TrajectoryFit, TrajectoryFitConfig};
+
+/// Registers this crate's `[task]` types. Calling it is also what links
+/// their typetag registrations into a binary.
+pub fn register(registry: &mut psearch_core::Registry) {
+    registry
+        .task::<TrajectoryFitConfig>(
+            "trajectory-fit",
+            "the paper's Fig. 3 benchmark: fit a target trajectory",
+            "",
+        )
+        .task::<ball_in_cup::BallInCupConfig>(
+            "ball-in-cup",
+            "planar ball-in-cup physics (the paper's Fig. 6/7)",
+            "",
+        )
+        .task::<ExternalConfig>(
+            "external",
+            "rewards from outside psearch (`psearch ask` / `psearch tell`)",
+            "",
+        );
+}

@@ -6,9 +6,8 @@ use psearch::{BuildOptions, Experiment};
 use psearch_test_support::experiment;
 
 fn batch(relative: &str, sets: &[&str]) -> usize {
-    psearch::link_components();
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let loaded = Experiment::load(&experiment(relative), &sets).unwrap();
+    let loaded = Experiment::load(&experiment(relative), &sets, &crate::registry()).unwrap();
     let learner = loaded.experiment.build(&loaded.context).unwrap();
     learner.settings().rollouts_per_update
 }
@@ -35,12 +34,16 @@ fn an_unset_rollouts_per_update_is_the_evolution_strategys_population() {
 
 #[test]
 fn a_generation_of_one_sample_is_refused_by_name() {
-    psearch::link_components();
     let sets = vec![
         "rollouts_per_update=1".to_string(),
         "rollouts=20".to_string(),
     ];
-    let loaded = Experiment::load(&experiment("cma-es/fig3-cma-es-cma-es.toml"), &sets).unwrap();
+    let loaded = Experiment::load(
+        &experiment("cma-es/fig3-cma-es-cma-es.toml"),
+        &sets,
+        &crate::registry(),
+    )
+    .unwrap();
     let e = loaded
         .experiment
         .validate(&loaded.context)
@@ -63,11 +66,14 @@ fn a_generation_of_one_sample_is_refused_by_name() {
 
 #[test]
 fn cma_es_learns_fig3_and_its_runs_repeat_exactly() {
-    psearch::link_components();
     let sets = vec!["rollouts=201".to_string()];
     let run = || {
-        let loaded =
-            Experiment::load(&experiment("cma-es/fig3-cma-es-cma-es.toml"), &sets).unwrap();
+        let loaded = Experiment::load(
+            &experiment("cma-es/fig3-cma-es-cma-es.toml"),
+            &sets,
+            &crate::registry(),
+        )
+        .unwrap();
         let mut learner = loaded.experiment.build(&loaded.context).unwrap();
         learner.run(&mut ()).unwrap()
     };

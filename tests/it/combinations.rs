@@ -39,11 +39,15 @@ type = "trajectory-fit"
 
 #[test]
 fn every_updater_learns_with_every_explorer_from_config_alone() {
-    psearch::link_components();
     for u in UPDATERS {
         for e in EXPLORERS {
-            let l = Experiment::parse(&config(u, e, 150), &[], BuildOptions::default())
-                .unwrap_or_else(|err| panic!("{u} / {e}: {err}"));
+            let l = Experiment::parse(
+                &config(u, e, 150),
+                &[],
+                BuildOptions::default(),
+                &crate::registry(),
+            )
+            .unwrap_or_else(|err| panic!("{u} / {e}: {err}"));
             let mut learner = l.experiment.build(&l.context).unwrap();
             let record = learner
                 .run(&mut ())
@@ -64,8 +68,12 @@ fn every_updater_learns_with_every_explorer_from_config_alone() {
 }
 
 fn build_err(updater: &str, explorer: &str) -> String {
-    psearch::link_components();
-    match Experiment::parse(&config(updater, explorer, 10), &[], BuildOptions::default()) {
+    match Experiment::parse(
+        &config(updater, explorer, 10),
+        &[],
+        BuildOptions::default(),
+        &crate::registry(),
+    ) {
         Err(e) => e.to_string(),
         Ok(l) => match l.experiment.build(&l.context) {
             Err(e) => e.to_string(),

@@ -497,7 +497,7 @@ fn exercise(text: &str, names: &BTreeSet<String>, base: &Path) -> Option<String>
         (!names.iter().any(|n| msg.contains(n.as_str())))
             .then(|| format!("{stage} error names no key or file: {msg}"))
     };
-    let loaded = match Experiment::parse(text, &[], options.clone()) {
+    let loaded = match Experiment::parse(text, &[], options.clone(), &crate::registry()) {
         Ok(l) => l,
         Err(e) => return unnamed("parse", &e),
     };

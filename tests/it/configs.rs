@@ -20,12 +20,12 @@ fn shipped_configs(dir: &Path, out: &mut Vec<PathBuf>) {
 
 #[test]
 fn every_shipped_config_loads_and_builds() {
-    psearch::link_components();
     let mut configs = Vec::new();
     shipped_configs(&workspace().join("experiments"), &mut configs);
     assert!(configs.len() >= 4, "found only {configs:?}");
     for c in &configs {
-        let loaded = Experiment::load(c, &[]).unwrap_or_else(|e| panic!("{}: {e}", c.display()));
+        let loaded = Experiment::load(c, &[], &crate::registry())
+            .unwrap_or_else(|e| panic!("{}: {e}", c.display()));
         // Robot configs need a robot to connect to; build everything that can
         // be built offline (policy, explorer, updater) for those.
         let exp = &loaded.experiment;
@@ -65,7 +65,7 @@ type = "trajectory-fit"
 
 fn parse_err(text: &str, overrides: &[&str]) -> String {
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    match Experiment::parse(text, &o, BuildOptions::default()) {
+    match Experiment::parse(text, &o, BuildOptions::default(), &crate::registry()) {
         Err(e) => e.to_string(),
         Ok(l) => match l.experiment.build(&l.context) {
             Err(e) => e.to_string(),
@@ -76,7 +76,7 @@ fn parse_err(text: &str, overrides: &[&str]) -> String {
 
 #[test]
 fn the_good_config_builds() {
-    let l = Experiment::parse(GOOD, &[], BuildOptions::default()).unwrap();
+    let l = Experiment::parse(GOOD, &[], BuildOptions::default(), &crate::registry()).unwrap();
     l.experiment.build(&l.context).unwrap();
 }
 
@@ -133,6 +133,7 @@ fn overrides_are_validated_like_the_file() {
         GOOD,
         &["explorer.variance=10".into(), "seed=9".into()],
         BuildOptions::default(),
+        &crate::registry(),
     )
     .unwrap();
     assert_eq!(l.experiment.seed, 9);
@@ -145,7 +146,7 @@ fn overrides_are_validated_like_the_file() {
 
 #[test]
 fn a_missing_file_is_named() {
-    let e = Experiment::load(Path::new("/no/such/config.toml"), &[])
+    let e = Experiment::load(Path::new("/no/such/config.toml"), &[], &crate::registry())
         .unwrap_err()
         .to_string();
     assert!(e.contains("/no/such/config.toml"), "{e}");

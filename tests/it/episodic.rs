@@ -48,8 +48,13 @@ fn config(bad_at: usize, value: &str) -> String {
 }
 
 fn loaded(bad_at: usize, value: &str) -> psearch::config::LoadedExperiment {
-    psearch::link_components();
-    Experiment::parse(&config(bad_at, value), &[], BuildOptions::default()).unwrap()
+    Experiment::parse(
+        &config(bad_at, value),
+        &[],
+        BuildOptions::default(),
+        &crate::registry(),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -110,7 +115,7 @@ fn run_writes_what_was_done_when_a_rollout_fails() {
 fn the_benchmark_loop_follows_its_protocol() {
     // Rollout 0 and the last one are the unexplored mean; all others explored.
     let path = experiment("fig3/correlated-updating.toml");
-    let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
+    let l = Experiment::load(&path, &["rollouts=40".into()], &crate::registry()).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     let theta0 = learner.theta().clone();
     learner.run(&mut ()).unwrap();
@@ -131,7 +136,12 @@ fn the_benchmark_loop_follows_its_protocol() {
 fn one_seed_one_curve() {
     let path = experiment("fig3/uncorrelated-updating.toml");
     let run_once = |seed: u64| {
-        let l = Experiment::load(&path, &["rollouts=200".into(), format!("seed={seed}")]).unwrap();
+        let l = Experiment::load(
+            &path,
+            &["rollouts=200".into(), format!("seed={seed}")],
+            &crate::registry(),
+        )
+        .unwrap();
         let mut learner = l.experiment.build(&l.context).unwrap();
         learner.run(&mut ()).unwrap().returns
     };
@@ -140,7 +150,7 @@ fn one_seed_one_curve() {
     let _ = DVector::<f64>::zeros(1);
 }
 
-// The README's "add your own component" explorer, verbatim in substance.
+// The guide's (cli/src/guide.md) explorer, in substance.
 mod shrinking {
     use psearch::{
         AdaptContext, BuildContext, Covariance, Explorer, ExplorerConfig, Result, error::check,
@@ -183,6 +193,15 @@ mod shrinking {
             Ok(())
         }
     }
+
+    /// A lab crate's one registering call.
+    pub fn register(registry: &mut psearch::Registry) {
+        registry.explorer::<Shrinking>(
+            "shrinking",
+            "Sigma shrinks by `factor` after each update",
+            "variance = 1.0\nfactor = 0.9",
+        );
+    }
 }
 
 #[test]
@@ -193,7 +212,7 @@ fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
         "explorer.type=\"shrinking\"".to_string(),
         "explorer.factor=0.9".to_string(),
     ];
-    let l = Experiment::load(&path, &overrides).unwrap();
+    let l = Experiment::load(&path, &overrides, &crate::registry()).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     learner.run(&mut ()).unwrap();
     // One adaptation after each of rollouts 0..58; none after the final evaluation.
@@ -209,6 +228,7 @@ fn a_custom_explorer_runs_from_toml_next_to_the_built_in_components() {
             "explorer.factor=0.9".to_string(),
             "explorer.variance=-1".to_string(),
         ],
+        &crate::registry(),
     )
     .unwrap()
     .experiment
@@ -226,6 +246,7 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
         let l = Experiment::load(
             &path,
             &["rollouts=40".into(), "rollouts_per_update=4".into()],
+            &crate::registry(),
         )
         .unwrap();
         let mut learner = l.experiment.build(&l.context).unwrap();
@@ -246,7 +267,7 @@ fn batches_run_in_parallel_and_give_the_same_curve_on_any_thread_count() {
     assert_eq!(one.1, 9);
     assert_eq!(one, run_on(3));
     // Batches of one are the plain loop.
-    let l = Experiment::load(&path, &["rollouts=40".into()]).unwrap();
+    let l = Experiment::load(&path, &["rollouts=40".into()], &crate::registry()).unwrap();
     let mut plain = l.experiment.build(&l.context).unwrap();
     assert_eq!(plain.run(&mut ()).unwrap().returns.len(), 40);
     assert_eq!(plain.state().updates, 39);
@@ -258,7 +279,7 @@ fn an_update_from_the_unexplored_mean_alone_leaves_eigen_lambda_as_it_was() {
     // After rollout 0 (the initial mean, eps = 0) Eq. (8) would give
     // Lambda = 0 and the clamp would pin it to its floor; it must not move.
     let path = experiment("fig3/correlated-updating.toml");
-    let l = Experiment::load(&path, &[]).unwrap();
+    let l = Experiment::load(&path, &[], &crate::registry()).unwrap();
     let mut learner = l.experiment.build(&l.context).unwrap();
     let initial = learner.explorer().covariance().lambda().clone();
     learner.step().unwrap();
@@ -267,4 +288,14 @@ fn an_update_from_the_unexplored_mean_alone_leaves_eigen_lambda_as_it_was() {
     // The first explored rollout does adapt it.
     learner.step().unwrap();
     assert_ne!(learner.explorer().covariance().lambda(), &initial);
+}
+
+/// This file's component types, for the suite's registry.
+pub fn register(registry: &mut psearch::Registry) {
+    shrinking::register(registry);
+    registry.task::<FlakyConfig>(
+        "test-flaky",
+        "benchmark scoring, one bad reward",
+        "bad_at = 1\nvalue = 0.0",
+    );
 }

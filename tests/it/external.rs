@@ -199,7 +199,7 @@ impl Task for Measured {
 fn rescore_recomputes_rewards_from_measurements_without_executing() {
     let config = &toy_experiment("rollouts = 25", "type = \"test-measured\"\nalpha = 1.0");
     let dir = tmp("rescore-run");
-    let l = Experiment::parse(config, &[], BuildOptions::default()).unwrap();
+    let l = Experiment::parse(config, &[], BuildOptions::default(), &crate::registry()).unwrap();
     let learner = l.experiment.build(&l.context).unwrap();
     run_experiment(
         &l,
@@ -221,7 +221,7 @@ fn rescore_recomputes_rewards_from_measurements_without_executing() {
     )
     .unwrap();
     let out = tmp("rescored");
-    let s = psearch::external::rescore(&dir, &task_file, &out).unwrap();
+    let s = psearch::external::rescore(&dir, &task_file, &out, &crate::registry()).unwrap();
     assert_eq!(
         EXECUTED.load(Ordering::SeqCst),
         executed,
@@ -261,7 +261,7 @@ fn rescore_recomputes_rewards_from_measurements_without_executing() {
     )
     .unwrap();
     let same = tmp("rescored-same");
-    psearch::external::rescore(&dir, &task_file, &same).unwrap();
+    psearch::external::rescore(&dir, &task_file, &same, &crate::registry()).unwrap();
     assert_eq!(
         std::fs::read_to_string(dir.join("curve.csv")).unwrap(),
         std::fs::read_to_string(same.join("curve.csv")).unwrap()
@@ -269,8 +269,17 @@ fn rescore_recomputes_rewards_from_measurements_without_executing() {
     assert_eq!(theta(&dir), theta(&same));
     // A task file without [task] is named.
     std::fs::write(&task_file, "[policy]\n").unwrap();
-    let e = psearch::external::rescore(&dir, &task_file, &tmp("rescored-bad"))
+    let e = psearch::external::rescore(&dir, &task_file, &tmp("rescored-bad"), &crate::registry())
         .unwrap_err()
         .to_string();
     assert!(e.contains("no [task]"), "{e}");
+}
+
+/// This file's component types, for the suite's registry.
+pub fn register(registry: &mut psearch::Registry) {
+    registry.task::<Measured>(
+        "test-measured",
+        "a reward from a measurement",
+        "alpha = 1.0",
+    );
 }

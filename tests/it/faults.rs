@@ -75,7 +75,7 @@ fn config(fault_at: &[usize], marks: &Path, extra: &str) -> String {
 }
 
 fn learner(text: &str) -> Learner {
-    let l = Experiment::parse(text, &[], BuildOptions::default()).unwrap();
+    let l = Experiment::parse(text, &[], BuildOptions::default(), &crate::registry()).unwrap();
     l.experiment.build(&l.context).unwrap()
 }
 
@@ -165,7 +165,8 @@ fn faults_are_journaled_summarized_and_redone_by_resume() {
     let marks = dir.join("marks");
     let out = dir.join("run");
     let text = config(&[5, 6], &marks, "");
-    let loaded = Experiment::parse(&text, &[], BuildOptions::default()).unwrap();
+    let loaded =
+        Experiment::parse(&text, &[], BuildOptions::default(), &crate::registry()).unwrap();
     let learner = loaded.experiment.build(&loaded.context).unwrap();
     let opts = RunOptions {
         out: out.clone(),
@@ -194,7 +195,14 @@ fn faults_are_journaled_summarized_and_redone_by_resume() {
     assert_eq!(fault["details"]["samples_acknowledged"], 3);
 
     // Resume redoes rollout 5, then rollout 6 faults.
-    let err = resume(&out, BuildOptions::default(), false, None).unwrap_err();
+    let err = resume(
+        &out,
+        BuildOptions::default(),
+        false,
+        None,
+        &crate::registry(),
+    )
+    .unwrap_err();
     assert!(matches!(err, Error::Fault { rollout: 6, .. }), "{err:?}");
     let s = summary(&out);
     assert_eq!(
@@ -205,7 +213,14 @@ fn faults_are_journaled_summarized_and_redone_by_resume() {
     assert_eq!(s["faults"]["by_reason"]["lost"], 2);
 
     // Then to the end: "ok", the faults still counted, redone.
-    let done = resume(&out, BuildOptions::default(), false, None).unwrap();
+    let done = resume(
+        &out,
+        BuildOptions::default(),
+        false,
+        None,
+        &crate::registry(),
+    )
+    .unwrap();
     assert_eq!(done.status, "ok");
     assert_eq!(done.rollouts, 30);
     let s = summary(&out);
@@ -223,7 +238,8 @@ fn faults_are_journaled_summarized_and_redone_by_resume() {
     // The same run left alone (no faults): the same curve and final mean.
     let clean_out = dir.join("clean");
     let clean = config(&[], &dir.join("clean-marks"), "");
-    let loaded = Experiment::parse(&clean, &[], BuildOptions::default()).unwrap();
+    let loaded =
+        Experiment::parse(&clean, &[], BuildOptions::default(), &crate::registry()).unwrap();
     let learner = loaded.experiment.build(&loaded.context).unwrap();
     let reference = run_experiment(
         &loaded,
@@ -246,7 +262,8 @@ fn a_journal_whose_fault_does_not_match_the_run_is_refused() {
     let dir = temp_dir("faults", "mismatch");
     let out = dir.join("run");
     let text = config(&[4], &dir.join("marks"), "");
-    let loaded = Experiment::parse(&text, &[], BuildOptions::default()).unwrap();
+    let loaded =
+        Experiment::parse(&text, &[], BuildOptions::default(), &crate::registry()).unwrap();
     let learner = loaded.experiment.build(&loaded.context).unwrap();
     let opts = RunOptions {
         out: out.clone(),
@@ -261,9 +278,15 @@ fn a_journal_whose_fault_does_not_match_the_run_is_refused() {
     assert_ne!(edited, text);
     // A theta one longer than the policy's: not what this run proposed.
     std::fs::write(&journal, &edited).unwrap();
-    let e = resume(&out, BuildOptions::default(), false, None)
-        .unwrap_err()
-        .to_string();
+    let e = resume(
+        &out,
+        BuildOptions::default(),
+        false,
+        None,
+        &crate::registry(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains("the journal does not match this run") && e.contains("fault"),
         "{e}"
@@ -369,4 +392,13 @@ fn a_told_fault_is_journaled_and_the_same_rollout_is_asked_again() {
     );
     assert_eq!(s["faults"]["count"], 1);
     assert_eq!(s["faults"]["redone"], true);
+}
+
+/// This file's component types, for the suite's registry.
+pub fn register(registry: &mut psearch::Registry) {
+    registry.task::<FaultyConfig>(
+        "test-faulty",
+        "faults at given rollouts",
+        "fault_at = []\nmarks = \"marks\"",
+    );
 }

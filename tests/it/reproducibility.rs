@@ -10,8 +10,12 @@ use psearch_test_support::{bits, experiment};
 fn runs_are_reproducible_from_the_seed() {
     let path = experiment("fig3/correlated-updating.toml");
     let run = |seed: u64| {
-        let loaded =
-            Experiment::load(&path, &["rollouts=40".into(), format!("seed={seed}")]).unwrap();
+        let loaded = Experiment::load(
+            &path,
+            &["rollouts=40".into(), format!("seed={seed}")],
+            &crate::registry(),
+        )
+        .unwrap();
         let mut learner = loaded.experiment.build(&loaded.context).unwrap();
         let record = learner.run(&mut ()).unwrap();
         let returns: Vec<u64> = record.returns.iter().map(|r| r.to_bits()).collect();

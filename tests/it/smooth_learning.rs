@@ -32,6 +32,7 @@ fn ball_in_cup_steps(kappa: f64, seed: u64) -> (f64, f64) {
             format!("updater.prior_weight={kappa:?}"),
             format!("seed={seed}"),
         ],
+        &crate::registry(),
     )
     .unwrap();
     let mut learner = loaded.experiment.build(&loaded.context).unwrap();

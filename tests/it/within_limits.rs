@@ -52,12 +52,12 @@ impl Task for ReachConfig {
 /// An Ijspeert primitive from 0 to 1 (its trajectory is affine in theta)
 /// pulled towards y = 2 while its limit is |y| <= `bound`.
 fn learner(bound: f64, settings: &str) -> Learner {
-    psearch::link_components();
     let text = toy_experiment(
         &format!("rollouts = 60\nevaluate_initial = false\n{settings}"),
         &format!("type = \"test-bounded-reach\"\ntarget = 2.0\nbound = {bound}"),
     );
-    let loaded = Experiment::parse(&text, &[], BuildOptions::default()).unwrap();
+    let loaded =
+        Experiment::parse(&text, &[], BuildOptions::default(), &crate::registry()).unwrap();
     loaded.experiment.build(&loaded.context).unwrap()
 }
 
@@ -190,6 +190,7 @@ fn a_task_without_limits_is_a_config_error_naming_the_key() {
         let loaded = Experiment::load(
             &psearch_test_support::experiment("fig3/correlated-updating.toml"),
             &[format!("{key}=0.9")],
+            &crate::registry(),
         )
         .unwrap();
         match loaded.experiment.build(&loaded.context) {
@@ -206,6 +207,7 @@ fn a_share_that_is_not_positive_is_refused() {
         let loaded = Experiment::load(
             &psearch_test_support::experiment("fig7/eigen-lambda-far.toml"),
             &[format!("explore_within_limits={bad}")],
+            &crate::registry(),
         );
         let err = match loaded {
             Ok(l) => l.experiment.build(&l.context).err(),
@@ -228,7 +230,7 @@ fn the_measured_ball_in_cup_seed_no_longer_runs_into_the_robots_limits() {
     let run = |extra: &[String]| {
         let mut overrides = vec!["seed=17".to_string(), "explorer.beta_0=2e-4".to_string()];
         overrides.extend_from_slice(extra);
-        let loaded = Experiment::load(&path, &overrides).unwrap();
+        let loaded = Experiment::load(&path, &overrides, &crate::registry()).unwrap();
         let mut learner = loaded.experiment.build(&loaded.context).unwrap();
         learner.run(&mut ()).unwrap()
     };
@@ -252,4 +254,13 @@ fn the_measured_ball_in_cup_seed_no_longer_runs_into_the_robots_limits() {
     // The robot model's defaults: 1.7 m/s, 12 m/s^2.
     assert!(fin.peak_speed <= 0.9 * 1.7 + 1e-6, "{fin:?}");
     assert!(fin.peak_acceleration <= 0.9 * 12.0 + 1e-6, "{fin:?}");
+}
+
+/// This file's component types, for the suite's registry.
+pub fn register(registry: &mut psearch::Registry) {
+    registry.task::<ReachConfig>(
+        "test-bounded-reach",
+        "reach a target within a bound",
+        "target = 0.5\nbound = 1.0",
+    );
 }

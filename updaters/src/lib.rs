@@ -34,3 +34,24 @@ pub use psearch_core::weighting::{CostMapping, pi_bb_weights, probabilities};
 fn default_h() -> f64 {
     10.0
 }
+
+/// Registers this crate's `[updater]` types. Calling it is also what links
+/// their typetag registrations into a binary.
+pub fn register(registry: &mut psearch_core::Registry) {
+    registry
+        .updater::<PowerConfig>(
+            "power",
+            "PoWER, the paper's Eq. (4): reward-weighted, with rollout reuse",
+            "",
+        )
+        .updater::<Pi2Config>(
+            "pi2",
+            "PI-squared: probability-weighted per-step updates",
+            "",
+        )
+        .updater::<PiBbConfig>(
+            "pi-bb",
+            "PI-BB: PI-squared's weighting of whole rollouts",
+            "",
+        );
+}

@@ -2,8 +2,6 @@
 //! pass the safety gate; bad values fail with errors naming the key; the
 //! virtual experiment runs end to end through the episodic loop.
 
-mod common;
-
 use psearch_core::{BuildContext, LoopSettings};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -60,7 +58,8 @@ fn the_shipped_experiments_load_and_build() {
         ]
     );
     for f in &files {
-        let loaded = Experiment::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let loaded = Experiment::load(f, &[], &crate::registry())
+            .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         let virtual_robot = f.to_string_lossy().contains("virtual");
         let ctx = BuildOptions {
             assume_yes: virtual_robot,
@@ -437,8 +436,12 @@ fn the_virtual_experiment_runs_through_the_episodic_loop() {
         "task.reward.listen=\"127.0.0.1:0\"".into(),
         format!("task.reward.announce=\"{}\"", sim.camera_addr().unwrap()),
     ];
-    let loaded =
-        Experiment::load(&experiments().join("ball-in-cup-virtual.toml"), &overrides).unwrap();
+    let loaded = Experiment::load(
+        &experiments().join("ball-in-cup-virtual.toml"),
+        &overrides,
+        &crate::registry(),
+    )
+    .unwrap();
     let ctx = BuildOptions {
         assume_yes: true,
         ..loaded.context.clone()

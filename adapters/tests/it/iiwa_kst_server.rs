@@ -3,7 +3,7 @@
 //! closing, settle times around DirectServo, a servo that stops silently,
 //! the saturating servo step.
 
-mod common;
+use crate::common;
 
 use std::io::Write;
 use std::time::{Duration, Instant};

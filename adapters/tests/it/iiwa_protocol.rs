@@ -1,7 +1,7 @@
 //! The KST wire, byte by byte: the virtual robot driven by a raw socket, and
 //! the client driven by a scripted fake server.
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};

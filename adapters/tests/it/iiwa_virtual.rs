@@ -1,6 +1,6 @@
 //! The whole adapter against the virtual iiwa over real loopback sockets.
 
-mod common;
+use crate::common;
 
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};

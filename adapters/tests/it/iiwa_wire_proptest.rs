@@ -2,7 +2,7 @@
 //! limits onto the wire: every line the virtual robot receives is checked
 //! here, independently of the adapter's own gate and guard.
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -30,7 +30,7 @@ fn experiment(name: &str) -> PathBuf {
 fn the_camera_scores_the_executed_path_like_the_task() {
     link();
     let path = experiment("ball-in-cup/far.toml");
-    let l = Experiment::load(&path, &[]).unwrap();
+    let l = Experiment::load(&path, &[], &crate::registry()).unwrap();
     let policy: Box<dyn PolicyRepresentation> = l.experiment.build_policy(&l.context).unwrap();
     let traj = policy.rollout(&policy.initial_theta()).unwrap();
     let direct = BallInCup::new(&BallInCupConfig::default())
@@ -84,7 +84,12 @@ fn the_camera_scores_the_executed_path_like_the_task() {
 fn an_iiwa_experiment_sets_up_the_virtual_robot_from_its_typed_task() {
     link();
     let overrides = ["task.origin_m=[0.1, 0.0, 0.5]".to_string()];
-    let l = Experiment::load(&experiment("iiwa/ball-in-cup-virtual.toml"), &overrides).unwrap();
+    let l = Experiment::load(
+        &experiment("iiwa/ball-in-cup-virtual.toml"),
+        &overrides,
+        &crate::registry(),
+    )
+    .unwrap();
     let task = IiwaTaskConfig::from_experiment(&l).unwrap();
     assert_eq!(task.origin_m, [0.1, 0.0, 0.5]);
     let options = sim_options_for(&l).unwrap();
@@ -95,7 +100,7 @@ fn an_iiwa_experiment_sets_up_the_virtual_robot_from_its_typed_task() {
     );
     assert!(options.camera.is_some());
     // Another task type is refused by name.
-    let l = Experiment::load(&experiment("ball-in-cup/far.toml"), &[]).unwrap();
+    let l = Experiment::load(&experiment("ball-in-cup/far.toml"), &[], &crate::registry()).unwrap();
     let e = sim_options_for(&l)
         .err()
         .expect("not an iiwa task")
@@ -124,7 +129,7 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
     link();
     let path = experiment("iiwa/ball-in-cup-virtual-default-gate.toml");
     let base = ["rollouts=1".to_string(), "evaluate_initial=true".into()];
-    let loaded = Experiment::load(&path, &base).unwrap();
+    let loaded = Experiment::load(&path, &base, &crate::registry()).unwrap();
     let mut options = sim_options_for(&loaded).unwrap();
     options.ptp_time_scale = 0.05;
     let camera = options.camera.take().unwrap();
@@ -136,7 +141,7 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
         "task.reward.listen=\"127.0.0.1:0\"".into(),
         format!("task.reward.announce=\"{}\"", sim.camera_addr().unwrap()),
     ]);
-    let socket = Experiment::load(&path, &overrides).unwrap();
+    let socket = Experiment::load(&path, &overrides, &crate::registry()).unwrap();
     let ctx = BuildOptions {
         assume_yes: true,
         ..socket.context.clone()
@@ -164,7 +169,7 @@ fn the_offline_virtual_arm_misses_as_the_one_over_the_socket() {
 fn the_offline_virtual_arm_refuses_what_the_gate_refuses() {
     link();
     let path = experiment("iiwa/ball-in-cup-virtual-default-gate.toml");
-    let loaded = Experiment::load(&path, &[]).unwrap();
+    let loaded = Experiment::load(&path, &[], &crate::registry()).unwrap();
     let policy = loaded.experiment.build_policy(&loaded.context).unwrap();
     let mut task = OfflineVirtualIiwa::for_experiment(&loaded).unwrap();
     let initial = policy.rollout(&policy.initial_theta()).unwrap();
@@ -196,7 +201,7 @@ fn the_default_gate_experiment_learns_to_catch_offline() {
     let caught = |seed: u64, extra: &[&str]| {
         let mut overrides = vec![format!("seed={seed}"), "rollouts=40".into()];
         overrides.extend(extra.iter().map(|s| s.to_string()));
-        let loaded = Experiment::load(&path, &overrides).unwrap();
+        let loaded = Experiment::load(&path, &overrides, &crate::registry()).unwrap();
         learn_offline(&loaded)
             .rollouts()
             .iter()

@@ -113,8 +113,16 @@ impl Explorer for OneFifth {
     }
 }
 
-// The explorer is defined in this binary crate, so its registration is
-// always linked; psearch's own components come with the library.
+/// This crate's component types: what a lab crate registers, with one call.
+fn register(registry: &mut psearch::Registry) {
+    registry.explorer::<OneFifthConfig>(
+        "one-fifth",
+        "Rechenberg's 1/5 success rule on the smooth beta R^-1 Sigma",
+        "beta_0 = 1.0",
+    );
+}
+
+/// psearch's whole command line, with psearch's components and this crate's.
 fn main() -> ExitCode {
-    psearch::cli::main()
+    psearch::cli::main_with(&psearch::registry().with(register))
 }

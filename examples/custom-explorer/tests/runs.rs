@@ -103,3 +103,28 @@ fn the_example_reports_bad_values_by_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("explorer.gain"), "{stderr}");
 }
+
+#[test]
+fn list_prints_the_labs_explorer_beside_psearchs_types() {
+    let out = run(&["list"]);
+    ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let explorers = text
+        .split("[explorer]")
+        .nth(1)
+        .and_then(|s| s.split("[updater]").next())
+        .expect("an [explorer] section before [updater]");
+    assert!(explorers.contains("one-fifth"), "{text}");
+    assert!(explorers.contains("eigen-lambda"), "{text}");
+    // Its keys with their defaults, as its config type serializes them.
+    assert!(explorers.contains("gain = 1.05"), "{text}");
+}
+
+#[test]
+fn a_misspelt_type_names_the_labs_one_as_the_closest() {
+    let out = run(&["check", &config(), "--set", "explorer.type=\"one-fith\""]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("did you mean `one-fifth`?"), "{err}");
+    assert!(err.contains("`eigen-lambda`"), "{err}");
+}

@@ -8,10 +8,6 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use psearch_core::{BuildOptions, Experiment};
-use psearch_explorers as _;
-use psearch_policies as _;
-use psearch_tasks as _;
-use psearch_updaters as _;
 
 const IJSPEERT: &str = "type = \"ijspeert\"\nkernels = 10\nstart = [0.0]\ngoal = [1.0]";
 const DMP: &str =
@@ -39,7 +35,7 @@ fn check_in(text: &str, base_dir: PathBuf) -> (Result<(), String>, Duration) {
         ..Default::default()
     };
     let start = Instant::now();
-    let result = Experiment::parse(text, &[], options.clone())
+    let result = Experiment::parse(text, &[], options.clone(), &crate::registry())
         .and_then(|l| l.experiment.validate(&options))
         .map_err(|e| e.to_string());
     (result, start.elapsed())
@@ -387,7 +383,7 @@ proptest::proptest! {
             }
             Ok(()) => {
                 let options = BuildOptions::default();
-                let loaded = Experiment::parse(&text, &[], options.clone()).unwrap();
+                let loaded = Experiment::parse(&text, &[], options.clone(), &crate::registry()).unwrap();
                 // A short run of the small ones (a large valid config may
                 // take gigabytes, within psearch's limits, to run).
                 let p = loaded.experiment.build_policy(&options).unwrap();

@@ -4,10 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use psearch_core::Experiment;
-use psearch_explorers as _;
-use psearch_policies as _;
-use psearch_tasks as _;
-use psearch_updaters as _;
 
 fn experiments() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments")
@@ -29,7 +25,7 @@ fn configs() -> Vec<PathBuf> {
 
 /// d of the initial mean (rollout 0), with optional overrides.
 fn initial_d(path: &Path, sets: &[String]) -> (f64, bool) {
-    let loaded = Experiment::load(path, sets).unwrap();
+    let loaded = Experiment::load(path, sets, &crate::registry()).unwrap();
     let mut learner = loaded.experiment.build(&loaded.context).unwrap();
     let r = learner.step().unwrap();
     assert!(
@@ -71,7 +67,7 @@ fn fig7_configs_follow_the_protocol() {
         .iter()
         .filter(|p| p.parent().is_some_and(|d| d.ends_with("fig7")))
     {
-        let loaded = Experiment::load(path, &[]).unwrap();
+        let loaded = Experiment::load(path, &[], &crate::registry()).unwrap();
         let e = &loaded.experiment;
         assert_eq!(
             (e.rollouts, e.reuse_policy, e.reuse_exploration),
@@ -113,6 +109,7 @@ fn fig7_configs_follow_the_protocol() {
         let own = Experiment::load(
             &experiments().join(format!("ball-in-cup/{which}.toml")),
             &[],
+            &crate::registry(),
         )
         .unwrap();
         assert_eq!(

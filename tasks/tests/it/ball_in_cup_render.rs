@@ -4,12 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use psearch_core::Experiment;
-use psearch_explorers as _;
-use psearch_policies as _;
 use psearch_tasks::ball_in_cup::render::{
     ball_in_cup_config, record_experiment, write_ball_in_cup_csv,
 };
-use psearch_updaters as _;
 
 fn experiment(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -47,7 +44,8 @@ fn check_table(csv: &Path) {
 #[test]
 fn the_shipped_initial_policy_is_recorded_as_a_table() {
     let out = out_dir("table");
-    let loaded = Experiment::load(&experiment("ball-in-cup/far.toml"), &[]).unwrap();
+    let loaded =
+        Experiment::load(&experiment("ball-in-cup/far.toml"), &[], &crate::registry()).unwrap();
     let r = record_experiment(&loaded, None).unwrap();
     assert!(
         (r.measurement.d_mm - 80.0).abs() < 0.5,
@@ -62,13 +60,19 @@ fn the_shipped_initial_policy_is_recorded_as_a_table() {
 #[test]
 fn the_task_table_is_read_with_its_overrides_and_other_tasks_are_refused() {
     let far = experiment("ball-in-cup/far.toml");
-    let loaded = Experiment::load(&far, &["task.reward_alpha=0.02".into()]).unwrap();
+    let loaded =
+        Experiment::load(&far, &["task.reward_alpha=0.02".into()], &crate::registry()).unwrap();
     let cfg = ball_in_cup_config(&loaded).unwrap();
     assert_eq!(cfg.reward_alpha, 0.02);
     let r = record_experiment(&loaded, None).unwrap();
     let m = &r.measurement;
     assert_eq!(m.log_reward, -0.02 * m.d_mm * m.d_mm);
-    let fig3 = Experiment::load(&experiment("fig3/correlated-constant.toml"), &[]).unwrap();
+    let fig3 = Experiment::load(
+        &experiment("fig3/correlated-constant.toml"),
+        &[],
+        &crate::registry(),
+    )
+    .unwrap();
     let e = ball_in_cup_config(&fig3).unwrap_err().to_string();
     assert!(
         e.contains("render draws ball-in-cup rollouts") && e.contains("`trajectory-fit`"),
@@ -84,7 +88,8 @@ fn renders_the_shipped_initial_policies() {
     use psearch_tasks::ball_in_cup::render::render_experiment;
 
     let out = out_dir("pictures");
-    let loaded = Experiment::load(&experiment("ball-in-cup/far.toml"), &[]).unwrap();
+    let loaded =
+        Experiment::load(&experiment("ball-in-cup/far.toml"), &[], &crate::registry()).unwrap();
     let (svg, png, csv) = (
         out.join("far.svg"),
         out.join("far.png"),
@@ -102,7 +107,12 @@ fn renders_the_shipped_initial_policies() {
         picture.len()
     );
     check_table(&csv);
-    let loaded = Experiment::load(&experiment("ball-in-cup/short.toml"), &[]).unwrap();
+    let loaded = Experiment::load(
+        &experiment("ball-in-cup/short.toml"),
+        &[],
+        &crate::registry(),
+    )
+    .unwrap();
     let m = render_experiment(
         &loaded,
         None,
@@ -112,7 +122,12 @@ fn renders_the_shipped_initial_policies() {
     .unwrap();
     assert!((m.d_mm + 80.0).abs() < 0.5, "d = {}", m.d_mm);
     // A trajectory-fit experiment is refused by name.
-    let fig3 = Experiment::load(&experiment("fig3/correlated-constant.toml"), &[]).unwrap();
+    let fig3 = Experiment::load(
+        &experiment("fig3/correlated-constant.toml"),
+        &[],
+        &crate::registry(),
+    )
+    .unwrap();
     let e = render_experiment(&fig3, None, &[&svg], &csv)
         .unwrap_err()
         .to_string();

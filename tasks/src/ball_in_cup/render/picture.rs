@@ -46,7 +46,12 @@ fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
 /// ```no_run
 /// # fn main() -> psearch_core::Result<()> {
 /// use psearch_tasks::ball_in_cup::render::render_experiment;
-/// let loaded = psearch_core::Experiment::load("experiments/ball-in-cup/far.toml".as_ref(), &[])?;
+/// let registry = psearch_core::Registry::new()
+///     .with(psearch_policies::register)
+///     .with(psearch_explorers::register)
+///     .with(psearch_updaters::register)
+///     .with(psearch_tasks::register);
+/// let loaded = psearch_core::Experiment::load("experiments/ball-in-cup/far.toml".as_ref(), &[], &registry)?;
 /// let m = render_experiment(&loaded, None, &["far.svg".as_ref(), "far.png".as_ref()], "far.csv".as_ref())?;
 /// println!("d = {:.1} mm", m.d_mm);
 /// # Ok(()) }
