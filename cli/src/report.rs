@@ -19,11 +19,10 @@ use std::path::{Path, PathBuf};
 use psearch_core::files::{RunSummary, write_atomic};
 use psearch_core::journal::{self, Record};
 use psearch_core::nalgebra::DVector;
+use psearch_core::report::{RecordedTheta, ReportSection, RunView, SectionBody};
 use psearch_core::{BuildOptions, Error, Experiment, LoadedExperiment, Registry, Result};
 use psearch_tasks::ball_in_cup::Measurement;
-use psearch_tasks::ball_in_cup::render::animation::{
-    Animation, PLAYER_CSS, PLAYER_JS, escape_html, players_html,
-};
+use psearch_tasks::ball_in_cup::render::animation::{Animation, escape_html};
 use psearch_tasks::ball_in_cup::render::{
     GifOptions, record_experiment, render_ball_in_cup, render_gif, verdict, write_ball_in_cup_csv,
 };
@@ -73,10 +72,13 @@ pub fn render_files(
 }
 
 /// A page being written: sections of HTML.
+#[derive(Default)]
 struct Page {
     title: String,
     body: String,
-    players: bool,
+    /// CSS and scripts the sections asked for, each once.
+    styles: Vec<String>,
+    scripts: Vec<String>,
 }
 
 impl Page {
@@ -84,14 +86,43 @@ impl Page {
         let _ = write!(self.body, "<h2>{}</h2>\n{html}\n", escape_html(heading));
     }
 
-    fn finish(self) -> String {
-        let script = if self.players {
-            format!("<script>\n{PLAYER_JS}</script>\n")
-        } else {
-            String::new()
+    /// A task's own section (its HTML, or its lines plotted here).
+    fn task_section(&mut self, section: ReportSection) -> Result<()> {
+        let html = match section.body {
+            SectionBody::Html(html) => html,
+            SectionBody::Lines {
+                intro_html,
+                x_label,
+                y_label,
+                lines,
+            } => format!(
+                "{intro_html}{}",
+                inline_svg(&grid_lines_svg(&x_label, &y_label, &lines)?)
+            ),
         };
+        self.section(&section.heading, &html);
+        for (wanted, have) in [
+            (section.style, &mut self.styles),
+            (section.script, &mut self.scripts),
+        ] {
+            if let Some(text) = wanted
+                && !have.contains(&text)
+            {
+                have.push(text);
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> String {
+        let scripts: String = self
+            .scripts
+            .iter()
+            .map(|s| format!("<script>\n{s}</script>\n"))
+            .collect();
         format!(
-            "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{t}</title>\n<style>\n{PLAYER_CSS}{REPORT_CSS}</style>\n</head>\n<body>\n<h1>{t}</h1>\n{}{script}</body>\n</html>\n",
+            "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{t}</title>\n<style>\n{}{REPORT_CSS}</style>\n</head>\n<body>\n<h1>{t}</h1>\n{}{scripts}</body>\n</html>\n",
+            self.styles.concat(),
             self.body,
             t = escape_html(&self.title),
         )
@@ -172,15 +203,13 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
     let mut notes = Vec::new();
     let mut page = Page {
         title: format!("psearch report: {name}"),
-        body: String::new(),
-        players: false,
+        ..Page::default()
     };
     // The motion goes first, then the numbers: sections written into
     // `numbers` and appended after it.
     let mut numbers = Page {
         title: String::new(),
-        body: String::new(),
-        players: false,
+        ..Page::default()
     };
     // Rollouts as the journal has them: (index, theta, explored, success, return).
     let mut rollouts = Vec::new();
@@ -299,46 +328,26 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
         .as_ref()
         .map(|s| s.final_theta.clone())
         .or_else(|| updates.last().map(|u| u.1.clone()));
-    match task_type(&loaded).as_deref() {
-        Some("ball-in-cup") => {
-            let mut anims = Vec::new();
-            if let Some((index, theta, explored, _)) = rollouts.first() {
-                let what = if *explored {
-                    "explored"
-                } else {
-                    "the initial mean"
-                };
-                anims.push(animate(&loaded, theta, &format!("rollout {index} ({what})"))?);
-            }
-            if let Some(theta) = &final_theta {
-                anims.push(animate(&loaded, theta, "the final mean")?);
-            }
-            if anims.is_empty() {
-                notes.push("no rollout recorded yet: no animation".into());
-            } else {
-                page.players = true;
-                page.section(
-                    "First rollout and final mean",
-                    &format!(
-                        "<p>Both re-simulated from the theta in the run's journal. <button type=\"button\" class=\"bic-play-all\">Play both</button></p>\n{}",
-                        players_html("run", &anims)
-                    ),
-                );
-            }
-        }
-        Some("trajectory-fit") => {
-            let svg = trajectory_fit_svg(&loaded, &rollouts, &updates, final_theta.as_deref())?;
-            page.section(
-                "Target and the mean's trajectory",
-                &format!(
-                    "<p>The mean's trajectory (dimension 1) before learning, at a few updates and at the end, against the target g_i.</p>{}",
-                    inline_svg(&svg)
-                ),
-            );
-        }
-        other => notes.push(format!(
-            "task {}: no animation (only simulated ball-in-cup runs are re-simulated; a robot's rollouts are never re-executed)",
-            other.map_or("untyped".into(), |t| format!("`{t}`"))
+    let recorded: Vec<RecordedTheta> = rollouts
+        .iter()
+        .map(|(index, theta, explored, _)| RecordedTheta {
+            index: *index,
+            theta: theta.clone(),
+            explored: *explored,
+        })
+        .collect();
+    let view = RunView {
+        loaded: &loaded,
+        rollouts: &recorded,
+        updates: &updates,
+        final_theta: final_theta.as_deref(),
+    };
+    // The task's own section: a capability of its config, whatever its type.
+    match loaded.experiment.task.report_section(&view)? {
+        Some(section) => page.task_section(section)?,
+        None => notes.push(format!(
+            "task {}: no section of its own (a task adds one with TaskConfig::report_section; a robot's rollouts are never re-executed)",
+            task_type(&loaded).map_or("untyped".into(), |t| format!("`{t}`"))
         )),
     }
     page.body += &numbers.body;
@@ -347,17 +356,6 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
         page.section("Note", &format!("<p class=\"note\">{}</p>", escape_html(n)));
     }
     Ok((page, notes))
-}
-
-fn animate(loaded: &LoadedExperiment, theta: &[f64], label: &str) -> Result<Animation> {
-    let theta = DVector::from_column_slice(theta);
-    let r = record_experiment(loaded, Some(&theta))?;
-    Ok(Animation::new(
-        label,
-        &r.recording,
-        &r.measurement,
-        r.task.params(),
-    ))
 }
 
 /// The returns of a run's curve.csv (`rollout,return`), in order.
@@ -369,85 +367,6 @@ fn read_curve(path: &Path) -> Vec<f64> {
         .skip(1)
         .filter_map(|l| l.split(',').nth(1)?.parse().ok())
         .collect()
-}
-
-type RolloutRow = (usize, Vec<f64>, bool, Option<bool>);
-
-/// The target and the mean's trajectory (first dimension) at the start,
-/// at up to three updates in between, and at the end.
-fn trajectory_fit_svg(
-    loaded: &LoadedExperiment,
-    rollouts: &[RolloutRow],
-    updates: &[(usize, Vec<f64>)],
-    final_theta: Option<&[f64]>,
-) -> Result<String> {
-    let policy = loaded.experiment.build_policy(&loaded.context)?;
-    let target_cfg: psearch_tasks::TrajectoryFitConfig = loaded
-        .table
-        .get("task")
-        .cloned()
-        .map(|t| {
-            let mut t = t;
-            if let Some(t) = t.as_table_mut() {
-                t.remove("type");
-            }
-            t.try_into()
-        })
-        .transpose()
-        .map_err(|e: toml::de::Error| Error::Config(format!("[task]: {e}")))?
-        .unwrap_or_default();
-    let task =
-        psearch_tasks::TrajectoryFit::new(&target_cfg.target, policy.steps(), &loaded.context)?;
-    let mut lines: Vec<(String, Vec<(f64, f64)>)> = vec![(
-        "target g_i".into(),
-        task.target()
-            .iter()
-            .enumerate()
-            .map(|(i, g)| (i as f64, *g))
-            .collect(),
-    )];
-    let mut picks: Vec<(String, DVector<f64>)> =
-        vec![("initial mean".into(), policy.initial_theta())];
-    if let Some((_, th, false, _)) = rollouts.first() {
-        picks[0].1 = DVector::from_column_slice(th);
-    }
-    let n = updates.len();
-    let mut chosen: Vec<usize> = [n / 8, n / 4, n / 2]
-        .into_iter()
-        .filter(|&i| i + 1 < n)
-        .collect();
-    chosen.dedup();
-    for i in chosen {
-        let (after, th) = &updates[i];
-        picks.push((
-            format!("mean after rollout {after}"),
-            DVector::from_column_slice(th),
-        ));
-    }
-    if let Some(th) = final_theta {
-        picks.push(("final mean".into(), DVector::from_column_slice(th)));
-    }
-    for (label, theta) in picks {
-        let traj = policy.rollout(&theta)?;
-        // The task's return: sum_i exp(-sum_d (g_i - x_i,d)^2) / N.
-        let g = task.target();
-        let fit = (0..traj.positions.nrows().min(g.len()))
-            .map(|i| {
-                let sq: f64 = (0..traj.positions.ncols())
-                    .map(|d| (g[i] - traj.positions[(i, d)]).powi(2))
-                    .sum();
-                (-sq).exp()
-            })
-            .sum::<f64>()
-            / g.len().max(1) as f64;
-        lines.push((
-            format!("{label} (return {fit:.3})"),
-            (0..traj.positions.nrows())
-                .map(|i| (i as f64, traj.positions[(i, 0)]))
-                .collect(),
-        ));
-    }
-    grid_lines_svg("sample i", "position", &lines)
 }
 
 fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
@@ -472,8 +391,7 @@ fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
                 |n| n.to_string_lossy().into_owned()
             )
         ),
-        body: String::new(),
-        players: false,
+        ..Page::default()
     };
     let mut notes: Vec<String> = Vec::new();
     // Learning curves with bands.

@@ -209,6 +209,18 @@ pub trait TaskConfig: Debug + Send + Sync {
     /// here, or on its first rollout).
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Task>>;
 
+    /// This task's section of a run's report page (`psearch report`), drawn
+    /// from the run's recorded parameters: a capability the runner asks
+    /// for, never a task's type it compares. `None` (the default): the page
+    /// has no section of this task. A robot task must not execute anything
+    /// here.
+    fn report_section(
+        &self,
+        _run: &crate::report::RunView<'_>,
+    ) -> Result<Option<crate::report::ReportSection>> {
+        Ok(None)
+    }
+
     /// Checks every value without side effects (`psearch check`). The
     /// default builds and drops the component; override it when building
     /// has an effect (opening a connection, moving a robot).

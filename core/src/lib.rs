@@ -16,6 +16,7 @@ pub mod limits;
 pub mod linalg;
 pub mod observer;
 pub mod registry;
+pub mod report;
 pub mod rollout;
 pub mod traits;
 /// Desired trajectories and the kinematics tasks report of them.

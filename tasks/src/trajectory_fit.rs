@@ -10,6 +10,8 @@
 use std::path::PathBuf;
 
 use psearch_core::error::check;
+use psearch_core::nalgebra::DVector;
+use psearch_core::report::{ReportSection, RunView, SectionBody};
 use psearch_core::{
     BuildContext, BuildOptions, Error, Outcome, Result, Rewards, Task, TaskConfig, Trajectory,
 };
@@ -75,6 +77,70 @@ impl TaskConfig for TrajectoryFitConfig {
             policy.steps(),
             options,
         )?))
+    }
+
+    /// The target and the mean's trajectory (first dimension) before
+    /// learning, at up to three updates in between and at the end, each with
+    /// its return.
+    fn report_section(&self, run: &RunView<'_>) -> Result<Option<ReportSection>> {
+        let policy = run.loaded.experiment.build_policy(&run.loaded.context)?;
+        let task = TrajectoryFit::new(&self.target, policy.steps(), &run.loaded.context)?;
+        let g = task.target();
+        let mut lines: Vec<(String, Vec<(f64, f64)>)> = vec![(
+            "target g_i".into(),
+            g.iter().enumerate().map(|(i, g)| (i as f64, *g)).collect(),
+        )];
+        let mut picks: Vec<(String, DVector<f64>)> =
+            vec![("initial mean".into(), policy.initial_theta())];
+        if let Some(first) = run.rollouts.first().filter(|r| !r.explored) {
+            picks[0].1 = DVector::from_column_slice(&first.theta);
+        }
+        let n = run.updates.len();
+        let mut chosen: Vec<usize> = [n / 8, n / 4, n / 2]
+            .into_iter()
+            .filter(|&i| i + 1 < n)
+            .collect();
+        chosen.dedup();
+        for i in chosen {
+            let (after, th) = &run.updates[i];
+            picks.push((
+                format!("mean after rollout {after}"),
+                DVector::from_column_slice(th),
+            ));
+        }
+        if let Some(th) = run.final_theta {
+            picks.push(("final mean".into(), DVector::from_column_slice(th)));
+        }
+        for (label, theta) in picks {
+            let traj = policy.rollout(&theta)?;
+            // The task's return: sum_i exp(-sum_d (g_i - x_i,d)^2) / N.
+            let fit = (0..traj.positions.nrows().min(g.len()))
+                .map(|i| {
+                    let sq: f64 = (0..traj.positions.ncols())
+                        .map(|d| (g[i] - traj.positions[(i, d)]).powi(2))
+                        .sum();
+                    (-sq).exp()
+                })
+                .sum::<f64>()
+                / g.len().max(1) as f64;
+            lines.push((
+                format!("{label} (return {fit:.3})"),
+                (0..traj.positions.nrows())
+                    .map(|i| (i as f64, traj.positions[(i, 0)]))
+                    .collect(),
+            ));
+        }
+        Ok(Some(ReportSection {
+            heading: "Target and the mean's trajectory".into(),
+            body: SectionBody::Lines {
+                intro_html: "<p>The mean's trajectory (dimension 1) before learning, at a few updates and at the end, against the target g_i.</p>".into(),
+                x_label: "sample i".into(),
+                y_label: "position".into(),
+                lines,
+            },
+            style: None,
+            script: None,
+        }))
     }
 }
 

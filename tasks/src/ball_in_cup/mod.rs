@@ -60,6 +60,14 @@ impl TaskConfig for BallInCupConfig {
         Ok(Box::new(BallInCup::new(self)?))
     }
 
+    /// The first rollout and the final mean, animated (re-simulated).
+    fn report_section(
+        &self,
+        run: &psearch_core::report::RunView<'_>,
+    ) -> Result<Option<psearch_core::report::ReportSection>> {
+        render::report_section(run)
+    }
+
     /// Builds the task and simulates the initial movement once (about a
     /// millisecond, no side effects): sizes that each pass their own check
     /// (a string of 1e308 m) can still make the simulation overflow, and

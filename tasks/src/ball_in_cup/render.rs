@@ -14,6 +14,7 @@ use std::path::Path;
 use psearch_core::config::LoadedExperiment;
 use psearch_core::files::write_atomic;
 use psearch_core::nalgebra::DVector;
+use psearch_core::report::{ReportSection, RunView, SectionBody};
 use psearch_core::{Error, Result};
 use serde::Deserialize;
 
@@ -101,6 +102,48 @@ pub fn record_experiment(
         measurement,
         recording,
     })
+}
+
+/// Ball-in-cup's section of a run's report page: the first rollout and the
+/// final mean side by side as animations, re-simulated from the thetas in
+/// the run's journal. `None` before any rollout was recorded.
+pub fn report_section(run: &RunView<'_>) -> Result<Option<ReportSection>> {
+    let animate = |theta: &[f64], label: &str| -> Result<Animation> {
+        let r = record_experiment(run.loaded, Some(&DVector::from_column_slice(theta)))?;
+        Ok(Animation::new(
+            label,
+            &r.recording,
+            &r.measurement,
+            r.task.params(),
+        ))
+    };
+    let mut anims = Vec::new();
+    if let Some(first) = run.rollouts.first() {
+        let what = if first.explored {
+            "explored"
+        } else {
+            "the initial mean"
+        };
+        anims.push(animate(
+            &first.theta,
+            &format!("rollout {} ({what})", first.index),
+        )?);
+    }
+    if let Some(theta) = run.final_theta {
+        anims.push(animate(theta, "the final mean")?);
+    }
+    if anims.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(ReportSection {
+        heading: "First rollout and final mean".into(),
+        body: SectionBody::Html(format!(
+            "<p>Both re-simulated from the theta in the run's journal. <button type=\"button\" class=\"bic-play-all\">Play both</button></p>\n{}",
+            animation::players_html("run", &anims)
+        )),
+        style: Some(animation::PLAYER_CSS.into()),
+        script: Some(animation::PLAYER_JS.into()),
+    }))
 }
 
 /// The time series as CSV: one row per control period, with the events that
