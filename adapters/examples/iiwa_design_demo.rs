@@ -437,6 +437,8 @@ fn check_mode(args: &[String]) {
     println!("weights = [{}]", weights.join(", "));
 }
 
+// A research program, not an API example: it moves out of the library (issue 29).
+#[allow(clippy::too_many_lines)]
 fn main() {
     // Keep the policy crate's typetag registrations linked.
     std::hint::black_box(psearch_policies::Demonstration::parse as fn(&str) -> _);

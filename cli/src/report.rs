@@ -230,89 +230,12 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
     let curve = read_curve(&dir.join("curve.csv"));
     let successes: Vec<Option<bool>> = rollouts.iter().map(|r| r.3).collect();
     if !curve.is_empty() {
-        let spreads: Vec<Spread> = curve.iter().map(|v| spread(&[*v])).collect();
-        let svg = learning_curves_svg(
-            &format!("{name} (seed {})", summary.as_ref().map_or(0, |s| s.seed)),
-            "return",
-            &[Series {
-                name,
-                curve: &spreads,
-            }],
-        )?;
-        let mut html = inline_svg(&svg);
-        if successes.iter().any(Option::is_some) {
-            let marks: String = successes
-                .iter()
-                .map(|s| match s {
-                    Some(true) => '●',
-                    Some(false) => '·',
-                    None => ' ',
-                })
-                .collect();
-            let _ = write!(
-                html,
-                "<p>Success per rollout (● success, · miss), rollout 0 first:</p><pre>{}</pre>",
-                escape_html(&marks)
-            );
-        }
+        let seed = summary.as_ref().map_or(0, |s| s.seed);
+        let html = curve_html(name, seed, &curve, &successes)?;
         numbers.section("Learning curve", &html);
     }
     if let Some(s) = &summary {
-        let mut rows = vec![
-            ("status".to_string(), s.status.clone()),
-            ("seed".into(), s.seed.to_string()),
-            ("rollouts".into(), s.rollouts.to_string()),
-            ("initial return".into(), opt(s.initial_return, 6)),
-            ("final return".into(), opt(s.final_return, 6)),
-            ("best return".into(), opt(s.best_return, 6)),
-            (
-                "successes".into(),
-                if successes.iter().any(Option::is_some) {
-                    format!(
-                        "{} of {} rollouts ({:.0}%)",
-                        s.successes,
-                        s.rollouts,
-                        100.0 * s.successes as f64 / s.rollouts.max(1) as f64
-                    )
-                } else {
-                    "– (the task has no success flag)".into()
-                },
-            ),
-            (
-                "success reached at rollout".into(),
-                s.success_at.map_or("–".into(), |k| k.to_string()),
-            ),
-            (
-                "stop".into(),
-                s.stop.map_or("–".into(), |r| format!("{r:?}")),
-            ),
-            (
-                "limits_hit_rate".into(),
-                s.limits_hit_rate
-                    .map_or("– (not reported by this task)".into(), |r| {
-                        format!("{r:.3}")
-                    }),
-            ),
-        ];
-        for (which, k) in [
-            ("initial", s.initial_kinematics),
-            ("final", s.final_kinematics),
-        ] {
-            if let Some(k) = k {
-                rows.push((
-                    format!("peak commanded speed, {which} mean"),
-                    format!("{:.3} m/s", k.peak_speed),
-                ));
-                rows.push((
-                    format!("peak commanded acceleration, {which} mean"),
-                    format!("{:.2} m/s²", k.peak_acceleration),
-                ));
-            }
-        }
-        rows.push(("wall time".into(), format!("{:.2} s", s.wall_seconds)));
-        if let Some(e) = &s.error {
-            rows.push(("error".into(), e.clone()));
-        }
+        let rows = summary_rows(s, successes.iter().any(Option::is_some));
         numbers.section("Summary", &table(&rows));
     } else {
         notes.push("no summary.json (the run has not ended): summary left out".into());
@@ -356,6 +279,96 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
         page.section("Note", &format!("<p class=\"note\">{}</p>", escape_html(n)));
     }
     Ok((page, notes))
+}
+
+/// A run's learning curve, and each rollout's success where the task has one.
+fn curve_html(name: &str, seed: u64, curve: &[f64], successes: &[Option<bool>]) -> Result<String> {
+    let spreads: Vec<Spread> = curve.iter().map(|v| spread(&[*v])).collect();
+    let svg = learning_curves_svg(
+        &format!("{name} (seed {seed})"),
+        "return",
+        &[Series {
+            name,
+            curve: &spreads,
+        }],
+    )?;
+    let mut html = inline_svg(&svg);
+    if successes.iter().any(Option::is_some) {
+        let marks: String = successes
+            .iter()
+            .map(|s| match s {
+                Some(true) => '●',
+                Some(false) => '·',
+                None => ' ',
+            })
+            .collect();
+        let _ = write!(
+            html,
+            "<p>Success per rollout (● success, · miss), rollout 0 first:</p><pre>{}</pre>",
+            escape_html(&marks)
+        );
+    }
+    Ok(html)
+}
+
+/// The summary table of a run's page.
+fn summary_rows(s: &RunSummary, has_success: bool) -> Vec<(String, String)> {
+    let mut rows = vec![
+        ("status".to_string(), s.status.clone()),
+        ("seed".into(), s.seed.to_string()),
+        ("rollouts".into(), s.rollouts.to_string()),
+        ("initial return".into(), opt(s.initial_return, 6)),
+        ("final return".into(), opt(s.final_return, 6)),
+        ("best return".into(), opt(s.best_return, 6)),
+        (
+            "successes".into(),
+            if has_success {
+                format!(
+                    "{} of {} rollouts ({:.0}%)",
+                    s.successes,
+                    s.rollouts,
+                    100.0 * s.successes as f64 / s.rollouts.max(1) as f64
+                )
+            } else {
+                "– (the task has no success flag)".into()
+            },
+        ),
+        (
+            "success reached at rollout".into(),
+            s.success_at.map_or("–".into(), |k| k.to_string()),
+        ),
+        (
+            "stop".into(),
+            s.stop.map_or("–".into(), |r| format!("{r:?}")),
+        ),
+        (
+            "limits_hit_rate".into(),
+            s.limits_hit_rate
+                .map_or("– (not reported by this task)".into(), |r| {
+                    format!("{r:.3}")
+                }),
+        ),
+    ];
+    for (which, k) in [
+        ("initial", s.initial_kinematics),
+        ("final", s.final_kinematics),
+    ] {
+        if let Some(k) = k {
+            rows.push((
+                format!("peak commanded speed, {which} mean"),
+                format!("{:.3} m/s", k.peak_speed),
+            ));
+            rows.push((
+                format!("peak commanded acceleration, {which} mean"),
+                format!("{:.2} m/s²", k.peak_acceleration),
+            ));
+        }
+    }
+    rows.push(("wall time".into(), format!("{:.2} s", s.wall_seconds)));
+    if let Some(e) = &s.error {
+        rows.push(("error".into(), e.clone()));
+    }
+    rows
 }
 
 /// The returns of a run's curve.csv (`rollout,return`), in order.
@@ -432,13 +445,30 @@ fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
         )?;
         page.section("Learning curves", &inline_svg(&svg));
     }
-    // The table: success statistics and smoothness figures are its columns.
+    let t = csv_table(&header, &rows);
+    page.section(
+        "Summary (summary.csv: success rate, rollouts to success, limits_hit_rate, peak commanded speed and acceleration where the task reports them)",
+        &t,
+    );
+    // The grid plot: success rate (or final mean) against the first key.
+    if let Some((heading, svg)) = grid_plot(&header, &rows, &grid_keys)? {
+        page.section(&heading, &inline_svg(&svg));
+    }
+    notes.push("a sweep folder keeps no configs: for animations, run `psearch report` on a run folder (or `psearch render CONFIG --from RUN --animate`)".into());
+    for n in &notes {
+        page.section("Note", &format!("<p class=\"note\">{}</p>", escape_html(n)));
+    }
+    Ok((page, notes))
+}
+
+/// summary.csv as an HTML table, numbers shortened for reading.
+fn csv_table(header: &[&str], rows: &[Vec<&str>]) -> String {
     let mut t = String::from("<table>\n<tr>");
-    for h in &header {
+    for h in header {
         let _ = write!(t, "<th>{}</th>", escape_html(h));
     }
     t += "</tr>\n";
-    for row in &rows {
+    for row in rows {
         t += "<tr>";
         for c in row {
             let shown = c.parse::<f64>().map_or_else(
@@ -456,11 +486,16 @@ fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
         t += "</tr>\n";
     }
     t += "</table>";
-    page.section(
-        "Summary (summary.csv: success rate, rollouts to success, limits_hit_rate, peak commanded speed and acceleration where the task reports them)",
-        &t,
-    );
-    // The grid plot: success rate (or final mean) against the first key.
+    t
+}
+
+/// A grid sweep's success rate (or final mean) against its first key, one
+/// line per config (and point of the other keys): (heading, SVG).
+fn grid_plot(
+    header: &[&str],
+    rows: &[Vec<&str>],
+    grid_keys: &[String],
+) -> Result<Option<(String, String)>> {
     if let Some(key) = grid_keys.first() {
         let col = |name: &str| header.iter().position(|h| *h == name);
         let y_col = col("success_rate")
@@ -468,7 +503,7 @@ fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
             .or_else(|| col("final_mean").map(|c| (c, "final mean return")));
         if let (Some(xc), Some(cc), Some((yc, y_label))) = (col(key), col("config"), y_col) {
             let mut lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-            for row in &rows {
+            for row in rows {
                 let (Some(x), Some(y)) = (
                     row.get(xc).and_then(|v| v.parse::<f64>().ok()),
                     row.get(yc).and_then(|v| v.parse::<f64>().ok()),
@@ -488,15 +523,11 @@ fn sweep_report(dir: &Path) -> Result<(Page, Vec<String>)> {
             }
             let svg = grid_lines_svg(key, y_label, &lines)?;
             if !svg.is_empty() {
-                page.section(&format!("{y_label} against {key}"), &inline_svg(&svg));
+                return Ok(Some((format!("{y_label} against {key}"), svg)));
             }
         }
     }
-    notes.push("a sweep folder keeps no configs: for animations, run `psearch report` on a run folder (or `psearch render CONFIG --from RUN --animate`)".into());
-    for n in &notes {
-        page.section("Note", &format!("<p class=\"note\">{}</p>", escape_html(n)));
-    }
-    Ok((page, notes))
+    Ok(None)
 }
 
 /// DIR/report.html, the default place of a folder's report.

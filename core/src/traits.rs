@@ -142,6 +142,18 @@ pub trait Task: Send {
     fn limit_usage(&self, _trajectory: &Trajectory) -> Result<Option<f64>> {
         Ok(None)
     }
+    /// Whether the rollout whose measurement this task recorded reached the
+    /// robot's limits (the run's `limits_hit_rate`); `None` (the default)
+    /// for a task that does not say.
+    fn limits_hit(&self, _measurement: &serde_json::Value) -> Option<bool> {
+        None
+    }
+    /// The peaks of the commanded motion of a rollout, from the measurement
+    /// this task recorded of it (the run's initial and final kinematics);
+    /// `None` (the default) for a task that does not measure them.
+    fn commanded_peaks(&self, _measurement: &serde_json::Value) -> Option<crate::Kinematics> {
+        None
+    }
     /// An independent copy for parallel rollouts; `None` for a task that
     /// cannot be duplicated (a real robot).
     fn try_clone(&self) -> Option<Box<dyn Task>> {

@@ -186,36 +186,7 @@ impl Dmp {
                 format!("has {} position columns, start/goal have {dims}", d.dims()),
             ));
         }
-        let duration = match (cfg.duration, &demo) {
-            (Some(t), _) => check::positive("duration", t)?,
-            (None, Some(d)) => d.duration(),
-            (None, None) => {
-                return Err(Error::param(
-                    "duration",
-                    "needed when there is no demonstration",
-                ));
-            }
-        };
-        let dt = match (cfg.dt, &demo) {
-            (Some(dt), _) => check::positive("dt", dt)?,
-            (None, Some(d)) => d.mean_dt(),
-            (None, None) => 0.01,
-        };
-        // DMP samples are at dt, 2 dt, ..., duration: one fewer than
-        // limits::steps counts (it includes t = 0).
-        let steps = limits::steps(duration, dt).map_err(|e| match (e, cfg.dt, &demo) {
-            (Error::InvalidParameter { key, reason }, None, Some(_)) => Error::param(
-                key,
-                format!("{reason}; dt is the demonstration's mean sample time, give a larger one"),
-            ),
-            (e, ..) => e,
-        })? - 1;
-        if steps < 2 {
-            return Err(Error::param(
-                "dt",
-                format!("{dt} leaves fewer than 2 samples in {duration} s"),
-            ));
-        }
+        let (duration, dt, steps) = timing(cfg, demo.as_ref())?;
         // The basis (steps rows) and the RK4 features (2 steps + 1 rows).
         kernels::check_basis_size(steps, cfg.kernels, 3)?;
         kernels::check_trajectory_size(steps, dims)?;
@@ -228,19 +199,15 @@ impl Dmp {
         let basis = kernels::normalized_basis(&before_step, &c, &h, 0.5);
         // Kernels whose centres merge (a fast phase decay over a long
         // movement) get infinite widths.
-        kernels::check_finite_basis(&basis, "alpha", || {
+        let merged = || {
             format!(
                 "{} with tau {} over {duration} s: the kernel centres merge and their widths are not finite",
                 cfg.alpha, cfg.tau
             )
-        })?;
+        };
+        kernels::check_finite_basis(&basis, "alpha", merged)?;
         let mut features = kernels::normalized_basis(&phase, &c, &h, 0.5);
-        kernels::check_finite_basis(&features, "alpha", || {
-            format!(
-                "{} with tau {} over {duration} s: the kernel centres merge and their widths are not finite",
-                cfg.alpha, cfg.tau
-            )
-        })?;
+        kernels::check_finite_basis(&features, "alpha", merged)?;
         for (i, &s) in phase.iter().enumerate() {
             features.row_mut(i).scale_mut(s);
         }
@@ -371,6 +338,42 @@ impl PolicyRepresentation for Dmp {
         }
         Ok(())
     }
+}
+
+/// The movement's duration, sample time and number of samples: the
+/// config's, else the demonstration's (a DMP without one needs a duration).
+fn timing(cfg: &DmpConfig, demo: Option<&Demonstration>) -> Result<(f64, f64, usize)> {
+    let duration = match (cfg.duration, demo) {
+        (Some(t), _) => check::positive("duration", t)?,
+        (None, Some(d)) => d.duration(),
+        (None, None) => {
+            return Err(Error::param(
+                "duration",
+                "needed when there is no demonstration",
+            ));
+        }
+    };
+    let dt = match (cfg.dt, demo) {
+        (Some(dt), _) => check::positive("dt", dt)?,
+        (None, Some(d)) => d.mean_dt(),
+        (None, None) => 0.01,
+    };
+    // DMP samples are at dt, 2 dt, ..., duration: one fewer than
+    // limits::steps counts (it includes t = 0).
+    let steps = limits::steps(duration, dt).map_err(|e| match (e, cfg.dt, demo) {
+        (Error::InvalidParameter { key, reason }, None, Some(_)) => Error::param(
+            key,
+            format!("{reason}; dt is the demonstration's mean sample time, give a larger one"),
+        ),
+        (e, ..) => e,
+    })? - 1;
+    if steps < 2 {
+        return Err(Error::param(
+            "dt",
+            format!("{dt} leaves fewer than 2 samples in {duration} s"),
+        ));
+    }
+    Ok((duration, dt, steps))
 }
 
 #[cfg(test)]

@@ -164,6 +164,23 @@ impl Task for BallInCup {
         ))
     }
 
+    /// Its measurement's `limits_hit`.
+    fn limits_hit(&self, measurement: &psearch_core::serde_json::Value) -> Option<bool> {
+        measurement.get("limits_hit")?.as_bool()
+    }
+
+    /// Its measurement's `peak_commanded_speed` and `peak_commanded_acceleration`.
+    fn commanded_peaks(
+        &self,
+        measurement: &psearch_core::serde_json::Value,
+    ) -> Option<psearch_core::Kinematics> {
+        let get = |key: &str| measurement.get(key)?.as_f64();
+        Some(psearch_core::Kinematics {
+            peak_speed: get("peak_commanded_speed")?,
+            peak_acceleration: get("peak_commanded_acceleration")?,
+        })
+    }
+
     /// The commanded reference's peak speed and acceleration over
     /// `max_velocity` and `max_acceleration`, whichever is larger (no
     /// physics is simulated).

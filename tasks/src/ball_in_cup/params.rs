@@ -193,50 +193,7 @@ impl Params {
         check::positive("control_period", c.control_period)?;
         check::positive("time_step", c.time_step)?;
         check::non_negative("settle_time", c.settle_time)?;
-        if c.settle_time > MAX_DURATION {
-            return Err(Error::param(
-                "settle_time",
-                format!("must be at most {MAX_DURATION} s, got {}", c.settle_time),
-            ));
-        }
-        if c.control_period > 0.01 {
-            return Err(Error::param(
-                "control_period",
-                format!(
-                    "must be at most 0.01 s (a robot's command period), got {}",
-                    c.control_period
-                ),
-            ));
-        }
-        if c.time_step > c.control_period * (1.0 + 1e-9) {
-            return Err(Error::param(
-                "time_step",
-                format!(
-                    "must not exceed control_period ({} s), got {}",
-                    c.control_period, c.time_step
-                ),
-            ));
-        }
-        let ratio = c.control_period / c.time_step;
-        let substeps = ratio.round();
-        if (ratio - substeps).abs() > 1e-6 * ratio || substeps < 1.0 {
-            return Err(Error::param(
-                "time_step",
-                format!(
-                    "must divide control_period ({} s) into a whole number of steps, got {} ({ratio:.4} steps)",
-                    c.control_period, c.time_step
-                ),
-            ));
-        }
-        if substeps > 1e6 {
-            return Err(Error::param(
-                "time_step",
-                format!(
-                    "is too small ({} s): over a million steps per control period",
-                    c.time_step
-                ),
-            ));
-        }
+        let substeps = check_timing(c)?;
         let omega = 2.0 * std::f64::consts::PI * c.tracking_frequency;
         // The discrete PD loop (zero-order hold) needs omega * period well
         // below 1 to behave like its continuous model.
@@ -414,4 +371,54 @@ impl From<Params> for BallInCupConfig {
     fn from(params: Params) -> BallInCupConfig {
         params.config
     }
+}
+
+/// The settle time, control period and time step: the step divides the
+/// period into a whole number of substeps (returned), at most a million.
+fn check_timing(c: &BallInCupConfig) -> Result<f64> {
+    if c.settle_time > MAX_DURATION {
+        return Err(Error::param(
+            "settle_time",
+            format!("must be at most {MAX_DURATION} s, got {}", c.settle_time),
+        ));
+    }
+    if c.control_period > 0.01 {
+        return Err(Error::param(
+            "control_period",
+            format!(
+                "must be at most 0.01 s (a robot's command period), got {}",
+                c.control_period
+            ),
+        ));
+    }
+    if c.time_step > c.control_period * (1.0 + 1e-9) {
+        return Err(Error::param(
+            "time_step",
+            format!(
+                "must not exceed control_period ({} s), got {}",
+                c.control_period, c.time_step
+            ),
+        ));
+    }
+    let ratio = c.control_period / c.time_step;
+    let substeps = ratio.round();
+    if (ratio - substeps).abs() > 1e-6 * ratio || substeps < 1.0 {
+        return Err(Error::param(
+            "time_step",
+            format!(
+                "must divide control_period ({} s) into a whole number of steps, got {} ({ratio:.4} steps)",
+                c.control_period, c.time_step
+            ),
+        ));
+    }
+    if substeps > 1e6 {
+        return Err(Error::param(
+            "time_step",
+            format!(
+                "is too small ({} s): over a million steps per control period",
+                c.time_step
+            ),
+        ));
+    }
+    Ok(substeps)
 }

@@ -312,6 +312,103 @@ where
         .map_err(|e| plot_error(path, e))
 }
 
+/// The rim plane at t_c, the commanded, cup and ball paths, and the cup at
+/// the start (faint) and at t_c (bold).
+fn draw_paths<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    rec: &Recording,
+    m: &Measurement,
+    params: &Params,
+    path: &Path,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let x_range = chart.x_range();
+    let samples = &rec.samples;
+    let (rx, rz) = (m.cup_at_tc[0], m.cup_at_tc[1]);
+    // The rim plane at t_c, across the plot.
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(x_range.start, rz), (x_range.end, rz)],
+            6,
+            5,
+            CUP.mix(0.6).stroke_width(1),
+        ))
+        .map_err(|e| plot_error(path, e))?;
+    // The paths.
+    chart
+        .draw_series(LineSeries::new(
+            samples.iter().map(|s| (s.commanded.x, s.commanded.y)),
+            GREY.stroke_width(1),
+        ))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .draw_series(LineSeries::new(
+            samples.iter().map(|s| (s.cup.x, s.cup.y)),
+            CUP.mix(0.8).stroke_width(2),
+        ))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .draw_series(LineSeries::new(
+            samples.iter().map(|s| (s.ball.x, s.ball.y)),
+            BALL.mix(0.55).stroke_width(1),
+        ))
+        .map_err(|e| plot_error(path, e))?;
+    let s0 = &samples[0];
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            cup_outline(params, s0.cup.x, s0.cup.y),
+            CUP.mix(0.35).stroke_width(2),
+        )))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            cup_outline(params, rx, rz),
+            CUP.stroke_width(3),
+        )))
+        .map_err(|e| plot_error(path, e))?;
+    Ok(())
+}
+
+/// The string from the knot `k` and the ball at one instant (bolder at t_c).
+fn draw_instant<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    s: &crate::ball_in_cup::Sample,
+    k: (f64, f64),
+    r: f64,
+    at_tc: bool,
+    path: &Path,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let string = if s.taut {
+        BLACK.mix(0.75).stroke_width(1)
+    } else {
+        GREY.stroke_width(1)
+    };
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![k, (s.ball.x, s.ball.y)],
+            string,
+        )))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .draw_series(std::iter::once(Polygon::new(
+            circle(s.ball.x, s.ball.y, r),
+            BALL.mix(if at_tc { 0.7 } else { 0.3 }).filled(),
+        )))
+        .map_err(|e| plot_error(path, e))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            circle(s.ball.x, s.ball.y, r),
+            BALL.stroke_width(1),
+        )))
+        .map_err(|e| plot_error(path, e))?;
+    Ok(())
+}
+
 fn draw_figure<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     rec: &Recording,
@@ -349,48 +446,7 @@ where
     let (rx, rz) = (m.cup_at_tc[0], m.cup_at_tc[1]);
     let (bx, bz) = (m.ball_at_tc[0], m.ball_at_tc[1]);
 
-    // The rim plane at t_c, across the plot.
-    chart
-        .draw_series(DashedLineSeries::new(
-            [(x_range.start, rz), (x_range.end, rz)],
-            6,
-            5,
-            CUP.mix(0.6).stroke_width(1),
-        ))
-        .map_err(|e| plot_error(path, e))?;
-    // The paths.
-    chart
-        .draw_series(LineSeries::new(
-            samples.iter().map(|s| (s.commanded.x, s.commanded.y)),
-            GREY.stroke_width(1),
-        ))
-        .map_err(|e| plot_error(path, e))?;
-    chart
-        .draw_series(LineSeries::new(
-            samples.iter().map(|s| (s.cup.x, s.cup.y)),
-            CUP.mix(0.8).stroke_width(2),
-        ))
-        .map_err(|e| plot_error(path, e))?;
-    chart
-        .draw_series(LineSeries::new(
-            samples.iter().map(|s| (s.ball.x, s.ball.y)),
-            BALL.mix(0.55).stroke_width(1),
-        ))
-        .map_err(|e| plot_error(path, e))?;
-    // The cup at the start (faint) and at t_c (bold).
-    let s0 = &samples[0];
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            cup_outline(params, s0.cup.x, s0.cup.y),
-            CUP.mix(0.35).stroke_width(2),
-        )))
-        .map_err(|e| plot_error(path, e))?;
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            cup_outline(params, rx, rz),
-            CUP.stroke_width(3),
-        )))
-        .map_err(|e| plot_error(path, e))?;
+    draw_paths(&mut chart, rec, m, params, path)?;
 
     // The instants: string and ball, labelled with their time.
     let (ex0, ex1, ez0, ez1) = extent(rec, params);
@@ -422,29 +478,7 @@ where
         let s = &samples[i];
         let at_tc = i == tc;
         let k = (s.cup.x + knot[0], s.cup.y + knot[1]);
-        let string = if s.taut {
-            BLACK.mix(0.75).stroke_width(1)
-        } else {
-            GREY.stroke_width(1)
-        };
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![k, (s.ball.x, s.ball.y)],
-                string,
-            )))
-            .map_err(|e| plot_error(path, e))?;
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                circle(s.ball.x, s.ball.y, r),
-                BALL.mix(if at_tc { 0.7 } else { 0.3 }).filled(),
-            )))
-            .map_err(|e| plot_error(path, e))?;
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                circle(s.ball.x, s.ball.y, r),
-                BALL.stroke_width(1),
-            )))
-            .map_err(|e| plot_error(path, e))?;
+        draw_instant(&mut chart, s, k, r, at_tc, path)?;
         if !at_tc {
             let text = format!("{:.2} s", s.t);
             let at = chart.backend_coord(&(s.ball.x, s.ball.y));
