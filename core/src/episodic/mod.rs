@@ -13,6 +13,10 @@
 //! the run with that error. Proposals are a function of (seed, state), so
 //! going on (`run` again, or `psearch resume`) redoes the rollout with the
 //! same parameters and the run ends as an uninterrupted one would.
+//!
+//! This file is the kernel (run, propose, execute, commit, update); beside
+//! it: `settings`, `records`, `faults`, `robot_limits` (the stage over a
+//! task's limits), `evaluate` (parallel and outside executions), `api`.
 
 use nalgebra::DVector;
 
@@ -27,20 +31,10 @@ mod robot_limits;
 mod settings;
 
 pub use faults::FaultRecord;
+use records::generation;
 pub use records::{Evaluation, LoopState, Proposal, RunRecord, StopReason};
 pub(crate) use records::{is_one, one};
 pub use settings::{LoopSettings, check_sizes};
-
-/// The batch just finished (the last `batch` rollouts, all sampled from
-/// the current mean), best return first, ties earlier first (a stable sort
-/// of the batch in index order, as the loop's ranking).
-fn generation(rollouts: &[Rollout], batch: usize) -> Vec<&Rollout> {
-    let mut generation: Vec<&Rollout> = rollouts[rollouts.len().saturating_sub(batch)..]
-        .iter()
-        .collect();
-    generation.sort_by(|a, b| b.log_return().total_cmp(&a.log_return()));
-    generation
-}
 
 /// The live loop: settings, the four components and the state.
 pub struct Learner {

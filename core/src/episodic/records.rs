@@ -174,3 +174,14 @@ impl RunRecord {
             .filter(|f| self.stop.is_none() && f.index == self.returns.len())
     }
 }
+
+/// The batch just finished (the last `batch` rollouts, all sampled from
+/// the current mean), best return first, ties earlier first (a stable sort
+/// of the batch in index order, as the loop's ranking).
+pub(super) fn generation(rollouts: &[Rollout], batch: usize) -> Vec<&Rollout> {
+    let mut generation: Vec<&Rollout> = rollouts[rollouts.len().saturating_sub(batch)..]
+        .iter()
+        .collect();
+    generation.sort_by(|a, b| b.log_return().total_cmp(&a.log_return()));
+    generation
+}
