@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::FaultRecord;
 use crate::{Kinematics, Rollout};
 
-/// One parameter vector executed and scored outside the loop ([`Learner::evaluate`]).
+/// One parameter vector executed and scored outside the loop ([`Learner::evaluate`](super::Learner::evaluate)).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
     /// ln of the return Q_0, as the loop ranks rollouts (`-inf` for a zero return).

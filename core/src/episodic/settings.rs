@@ -28,7 +28,7 @@ pub struct LoopSettings {
     /// Stop once theta stops moving.
     pub convergence: Option<Convergence>,
     /// Keep the mean's commanded motion within this share of the robot's
-    /// limits (tasks that model limits, [`Task::limit_usage`]): an update
+    /// limits (tasks that model limits, [`Task::limit_usage`](crate::Task::limit_usage)): an update
     /// that would go further is shortened along its own direction.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mean_within_limits: Option<f64>,
