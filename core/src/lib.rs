@@ -35,6 +35,7 @@ pub use error::{BoxError, Error, Result, check};
 pub use journal::{Journal, SyncPolicy};
 pub use observer::{Observer, on_rollout};
 pub use registry::{Kind, Registry};
+pub use report::{RecordedTheta, ReportSection, RunView, SectionBody};
 pub use rollout::{Outcome, Rewards, Rollout, RolloutStats};
 pub use traits::{AdaptContext, Explorer, PolicyRepresentation, Task, UpdateContext, Updater};
 pub use trajectory::{Kinematics, Trajectory};

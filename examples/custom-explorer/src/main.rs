@@ -6,7 +6,9 @@
 //! the scale settles where one rollout in five is a new best and shrinks
 //! once learning stalls. The scale stays within `clamp` x Sigma_0.
 //!
-//! The binary is psearch's whole command line with this explorer added:
+//! The crate also has a task of its own (`via-point`, with its own section
+//! of `psearch report`) and an updater (`elitist`), in `lab.rs`. The binary
+//! is psearch's whole command line with the three added:
 //!
 //! ```sh
 //! cargo run -p custom-explorer --release -- run examples/custom-explorer/one-fifth.toml --out out/one-fifth
@@ -14,6 +16,8 @@
 //! ```
 
 use std::process::ExitCode;
+
+mod lab;
 
 use psearch::check;
 use psearch::nalgebra::DVector;
@@ -115,11 +119,18 @@ impl Explorer for OneFifth {
 
 /// This crate's component types: what a lab crate registers, with one call.
 fn register(registry: &mut psearch::Registry) {
-    registry.explorer::<OneFifthConfig>(
-        "one-fifth",
-        "Rechenberg's 1/5 success rule on the smooth beta R^-1 Sigma",
-        "beta_0 = 1.0",
-    );
+    registry
+        .explorer::<OneFifthConfig>(
+            "one-fifth",
+            "Rechenberg's 1/5 success rule on the smooth beta R^-1 Sigma",
+            "beta_0 = 1.0",
+        )
+        .task::<lab::ViaPointConfig>(
+            "via-point",
+            "pass through a position at a time (the lab's task, with its own report section)",
+            "time = 0.5\nposition = 0.8",
+        )
+        .updater::<lab::ElitistConfig>("elitist", "the best rollout so far is the new mean", "");
 }
 
 /// psearch's whole command line, with psearch's components and this crate's.

@@ -128,3 +128,33 @@ fn a_misspelt_type_names_the_labs_one_as_the_closest() {
     assert!(err.contains("did you mean `one-fifth`?"), "{err}");
     assert!(err.contains("`eigen-lambda`"), "{err}");
 }
+
+#[test]
+fn the_labs_task_and_updater_run_and_the_report_has_the_labs_section() {
+    let dir = tmp("via-point");
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("via-point.toml");
+    ok(&run(&[
+        "run",
+        config.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
+    let s = summary(&dir);
+    let (initial, last) = (
+        s["initial_return"].as_f64().unwrap(),
+        s["best_return"].as_f64().unwrap(),
+    );
+    // r = exp(-(miss / 0.1)^2) at t = 0.5 s: the best rollout passes closer.
+    assert!(last > initial && last > 0.9, "{s}");
+    ok(&run(&["report", dir.to_str().unwrap()]));
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("<h2>Via-point miss</h2>"), "no lab section");
+    assert!(html.contains("<th>initial mean</th>") && html.contains("<th>final mean</th>"));
+    let listed = run(&["list"]);
+    let text = String::from_utf8_lossy(&listed.stdout);
+    assert!(
+        text.contains("via-point") && text.contains("elitist"),
+        "{text}"
+    );
+    assert!(text.contains("width = 0.1"), "{text}");
+}
