@@ -207,12 +207,10 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
     };
     // The motion goes first, then the numbers: sections written into
     // `numbers` and appended after it.
-    let mut numbers = Page {
-        title: String::new(),
-        ..Page::default()
-    };
-    // Rollouts as the journal has them: (index, theta, explored, success, return).
-    let mut rollouts = Vec::new();
+    let mut numbers = Page::default();
+    // The journal's rollouts, as a task's report section sees them.
+    let mut recorded: Vec<RecordedTheta> = Vec::new();
+    let mut successes: Vec<Option<bool>> = Vec::new();
     let mut updates: Vec<(usize, Vec<f64>)> = Vec::new();
     for r in &contents.records {
         match r {
@@ -222,13 +220,19 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
                 explored,
                 success,
                 ..
-            } => rollouts.push((*index, theta.clone(), *explored, *success)),
+            } => {
+                recorded.push(RecordedTheta {
+                    index: *index,
+                    theta: theta.clone(),
+                    explored: *explored,
+                });
+                successes.push(*success);
+            }
             Record::Update { after, theta } => updates.push((*after, theta.clone())),
             _ => {}
         }
     }
     let curve = read_curve(&dir.join("curve.csv"));
-    let successes: Vec<Option<bool>> = rollouts.iter().map(|r| r.3).collect();
     if !curve.is_empty() {
         let seed = summary.as_ref().map_or(0, |s| s.seed);
         let html = curve_html(name, seed, &curve, &successes)?;
@@ -251,14 +255,6 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
         .as_ref()
         .map(|s| s.final_theta.clone())
         .or_else(|| updates.last().map(|u| u.1.clone()));
-    let recorded: Vec<RecordedTheta> = rollouts
-        .iter()
-        .map(|(index, theta, explored, _)| RecordedTheta {
-            index: *index,
-            theta: theta.clone(),
-            explored: *explored,
-        })
-        .collect();
     let view = RunView {
         loaded: &loaded,
         rollouts: &recorded,
@@ -269,7 +265,7 @@ fn run_report(dir: &Path, registry: &Registry) -> Result<(Page, Vec<String>)> {
     match loaded.experiment.task.report_section(&view)? {
         Some(section) => page.task_section(section)?,
         None => notes.push(format!(
-            "task {}: no section of its own (a task adds one with TaskConfig::report_section; a robot's rollouts are never re-executed)",
+            "task {}: no section of its own (none offered, or nothing recorded yet; a task adds one with TaskConfig::report_section; a robot's rollouts are never re-executed)",
             task_type(&loaded).map_or("untyped".into(), |t| format!("`{t}`"))
         )),
     }

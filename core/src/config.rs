@@ -357,8 +357,6 @@ impl LoadedExperiment {
     }
 }
 
-const COMPONENTS: [&str; 4] = ["policy", "explorer", "updater", "task"];
-
 impl Experiment {
     /// Reads `path`, applies `--set KEY=VALUE` overrides, and parses the
     /// result. Errors name the file, the table or key, and the reason.
@@ -431,16 +429,15 @@ impl Experiment {
         // Each component table is deserialized on its own, so that an error
         // inside it names the table (serde reports internally tagged errors
         // without a location).
-        for c in COMPONENTS {
+        for kind in Kind::ALL {
+            let c = kind.table();
             match table.get(c) {
                 None => return Err(Error::Config(format!("missing table [{c}]"))),
                 Some(toml::Value::Table(t)) => {
                     if !t.contains_key("type") {
                         return Err(Error::Config(format!("[{c}]: missing key `type`")));
                     }
-                    if let (Some(kind), toml::Value::String(name)) =
-                        (Kind::from_table(c), &t["type"])
-                    {
+                    if let toml::Value::String(name) = &t["type"] {
                         registry.check(kind, name)?;
                     }
                     // `type` first: typetag then reads the rest in place, so an
@@ -452,7 +449,7 @@ impl Experiment {
                             .filter(|(k, _)| *k != "type")
                             .map(|(k, v)| (k.clone(), v.clone())),
                     );
-                    check_component(c, toml::Value::Table(ordered))?;
+                    check_component(kind, toml::Value::Table(ordered))?;
                 }
                 Some(_) => return Err(Error::Config(format!("`{c}` must be a table"))),
             }
@@ -615,7 +612,8 @@ fn initial_movement_is_finite(policy: &dyn crate::PolicyRepresentation) -> Resul
 pub const UNKNOWN_TYPE_HINT: &str = " (the type is in the registry but its typetag impl is not \
 linked: register it from the crate that defines it; see psearch::registry)";
 
-fn check_component(name: &str, value: toml::Value) -> Result<()> {
+fn check_component(kind: Kind, value: toml::Value) -> Result<()> {
+    let name = kind.table();
     let wrap = |e: serde_path_to_error::Error<toml::de::Error>| {
         let path = e.path().to_string();
         let msg = e.into_inner().to_string();
@@ -633,17 +631,17 @@ fn check_component(name: &str, value: toml::Value) -> Result<()> {
         }
         Error::Config(msg)
     };
-    match name {
-        "policy" => serde_path_to_error::deserialize::<_, Box<dyn PolicyConfig>>(value)
+    match kind {
+        Kind::Policy => serde_path_to_error::deserialize::<_, Box<dyn PolicyConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        "explorer" => serde_path_to_error::deserialize::<_, Box<dyn ExplorerConfig>>(value)
+        Kind::Explorer => serde_path_to_error::deserialize::<_, Box<dyn ExplorerConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        "updater" => serde_path_to_error::deserialize::<_, Box<dyn UpdaterConfig>>(value)
+        Kind::Updater => serde_path_to_error::deserialize::<_, Box<dyn UpdaterConfig>>(value)
             .map(drop)
             .map_err(wrap),
-        _ => serde_path_to_error::deserialize::<_, Box<dyn TaskConfig>>(value)
+        Kind::Task => serde_path_to_error::deserialize::<_, Box<dyn TaskConfig>>(value)
             .map(drop)
             .map_err(wrap),
     }

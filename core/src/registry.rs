@@ -57,11 +57,6 @@ impl Kind {
             Kind::Task => "task",
         }
     }
-
-    /// The kind whose table is `table`.
-    pub fn from_table(table: &str) -> Option<Kind> {
-        Kind::ALL.into_iter().find(|k| k.table() == table)
-    }
 }
 
 impl fmt::Display for Kind {

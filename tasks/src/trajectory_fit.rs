@@ -84,11 +84,14 @@ impl TaskConfig for TrajectoryFitConfig {
     /// its return.
     fn report_section(&self, run: &RunView<'_>) -> Result<Option<ReportSection>> {
         let policy = run.loaded.experiment.build_policy(&run.loaded.context)?;
-        let task = TrajectoryFit::new(&self.target, policy.steps(), &run.loaded.context)?;
-        let g = task.target();
+        let mut task = TrajectoryFit::new(&self.target, policy.steps(), &run.loaded.context)?;
         let mut lines: Vec<(String, Vec<(f64, f64)>)> = vec![(
             "target g_i".into(),
-            g.iter().enumerate().map(|(i, g)| (i as f64, *g)).collect(),
+            task.target()
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (i as f64, *g))
+                .collect(),
         )];
         let mut picks: Vec<(String, DVector<f64>)> =
             vec![("initial mean".into(), policy.initial_theta())];
@@ -113,16 +116,9 @@ impl TaskConfig for TrajectoryFitConfig {
         }
         for (label, theta) in picks {
             let traj = policy.rollout(&theta)?;
-            // The task's return: sum_i exp(-sum_d (g_i - x_i,d)^2) / N.
-            let fit = (0..traj.positions.nrows().min(g.len()))
-                .map(|i| {
-                    let sq: f64 = (0..traj.positions.ncols())
-                        .map(|d| (g[i] - traj.positions[(i, d)]).powi(2))
-                        .sum();
-                    (-sq).exp()
-                })
-                .sum::<f64>()
-                / g.len().max(1) as f64;
+            // The task's own return: its rewards' sum.
+            task.execute(&traj, 0)?;
+            let fit: f64 = task.rewards.iter().sum();
             lines.push((
                 format!("{label} (return {fit:.3})"),
                 (0..traj.positions.nrows())
