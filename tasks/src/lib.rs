@@ -8,8 +8,8 @@
 //! - [`external`]: rollouts executed by other software through
 //!   `psearch ask` / `psearch tell` (`type = "external"`).
 //!
-//! Each config registers itself with typetag; name this crate from the
-//! binary (`use psearch_tasks as _;`) so the registrations are linked.
+//! [`register`] adds these types to a registry (and keeps their typetag
+//! impls linked into the binary that calls it).
 #![deny(missing_docs)]
 
 pub mod ball_in_cup;
